@@ -40,6 +40,9 @@ PAIRS: dict[str, str] = {
     "n_spots": "int64",
     "excluded": "bool",  # global decorrelation: contributes no spots
     "missing": "bool",  # a frame of the pair was unreadable (skipped)
+    # analysed boxes whose g_I was undefined in this pair (zero variance), as
+    # flat indices i * nx + j into the box grid; usually empty
+    "undefined_boxes": "object",
 }
 
 #: one row per analysed box (the static observation grid)
@@ -52,6 +55,7 @@ BOXES: dict[str, str] = {
     "y_mm": "float64",
     "r_mm": "float64",
     "area_mm2": "float64",
+    "flat": "int64",  # i * nx + j, the index used by PAIRS.undefined_boxes
 }
 
 #: synthetic ground truth, one row per injected hot spot

@@ -1,0 +1,242 @@
+"""Sequences of frames: a folder, a glob, or one multi-page TIFF stack.
+
+Frames are plain 2-D ndarrays read on demand (streaming: memory use stays at a
+few frames whatever the length of the sequence); metadata travels in
+:attr:`FrameSequence.metadata`. Files are sorted naturally by the numbers in
+their names (``f2.tif`` before ``f10.tif``). Shape and dtype come from the
+first frame; every later frame is checked against them.
+
+Supported frame types: single-channel uint8, uint16 (12- or 16-bit data) and
+float32 (float64 is accepted too). TIFF is read with tifffile, PNG with
+OpenCV (``IMREAD_UNCHANGED``: 16-bit PNGs stay 16-bit).
+"""
+
+from __future__ import annotations
+
+import glob as _glob
+import re
+from collections.abc import Iterable, Iterator
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+__all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "SUPPORTED_DTYPES"]
+
+FRAME_SUFFIXES = (".tif", ".tiff", ".png")
+SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
+
+
+class BadFrameError(InputError):
+    """A frame that cannot be read or does not match the sequence; ``index`` says which."""
+
+    def __init__(self, message: str, index: int):
+        super().__init__(message)
+        self.index = index
+
+
+def natural_key(path: str | Path) -> list:
+    """Sort key splitting digits from text, so ``f2`` sorts before ``f10``."""
+    parts = re.split(r"(\d+)", Path(path).name)
+    return [(0, int(p), "") if p.isdigit() else (1, 0, p.lower()) for p in parts]
+
+
+def _read_file(path: Path) -> np.ndarray:
+    if path.suffix.lower() == ".png":
+        import cv2
+
+        img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if img is None:
+            raise OSError("OpenCV could not decode it")
+        return img
+    import tifffile
+
+    with tifffile.TiffFile(path) as tif:
+        if len(tif.pages) != 1:
+            raise OSError(f"expected a single-page TIFF, found {len(tif.pages)} pages")
+        return tif.pages[0].asarray()
+
+
+class FrameSequence:
+    """A naturally sorted sequence of frames, read one at a time.
+
+    Parameters
+    ----------
+    source : str or Path
+        A folder of single-page TIFF/PNG files, a glob pattern (``"run/f*.tif"``),
+        or one multi-page TIFF stack.
+    exclude : iterable of paths, optional
+        Files to leave out of a folder or glob (e.g. the scene's mask image).
+
+    Raises
+    ------
+    InputError
+        If nothing matches ("no frames found"), or the stack cannot be opened.
+
+    Examples
+    --------
+    >>> seq = FrameSequence("sample_data/frames")   # doctest: +SKIP
+    >>> len(seq), seq.shape, seq.dtype              # doctest: +SKIP
+    (48, (512, 512), dtype('uint16'))
+    """
+
+    def __init__(self, source: str | Path, *, exclude: Iterable[str | Path] = ()):
+        self.source = str(source)
+        excluded = {Path(p).resolve() for p in exclude if p is not None}
+        p = Path(source)
+        self._stack: Path | None = None
+        self._tif = None
+        if p.is_file() and p.suffix.lower() in (".tif", ".tiff") and self._n_pages(p) > 1:
+            self._stack = p
+            self.files: list[Path] = []
+            self._n = self._n_pages(p)
+            kind = "stack"
+        else:
+            if p.is_dir():
+                files = [f for f in p.iterdir() if f.is_file() and f.suffix.lower() in FRAME_SUFFIXES]
+                what = f"folder {p}"
+                kind = "folder"
+            elif any(ch in str(source) for ch in "*?["):
+                files = [Path(f) for f in _glob.glob(str(source)) if Path(f).is_file()]
+                what = f"pattern {source!r}"
+                kind = "glob"
+            elif p.is_file():
+                files = [p]
+                what = f"file {p}"
+                kind = "file"
+            else:
+                raise InputError(f"frames {source}: no such file or folder")
+            files = [f for f in files if f.resolve() not in excluded]
+            if not files:
+                raise InputError(f"frames {what}: no frames found (expected {', '.join(FRAME_SUFFIXES)} files)")
+            self.files = sorted(files, key=natural_key)
+            self._n = len(self.files)
+        self.kind = kind
+        first = self.read(0, check=False)
+        self.shape: tuple[int, int] = tuple(first.shape)
+        self.dtype: np.dtype = first.dtype
+
+    @staticmethod
+    def _n_pages(path: Path) -> int:
+        import tifffile
+
+        try:
+            with tifffile.TiffFile(path) as tif:
+                return len(tif.pages)
+        except Exception as exc:  # noqa: BLE001 - any decoder failure is bad input
+            raise InputError(f"frames {path}: cannot read TIFF ({exc})") from None
+
+    def __len__(self) -> int:
+        return self._n
+
+    def name(self, k: int) -> str:
+        """A human-readable name of frame ``k`` (file, or stack page)."""
+        return f"{self._stack} page {k}" if self._stack is not None else str(self.files[k])
+
+    @property
+    def metadata(self) -> dict:
+        """Source, kind, frame count, shape and dtype (JSON-serialisable)."""
+        return {
+            "source": self.source,
+            "kind": self.kind,
+            "n_frames": self._n,
+            "shape": list(self.shape),
+            "dtype": str(self.dtype),
+            "first": self.name(0),
+            "last": self.name(self._n - 1),
+        }
+
+    def read(self, k: int, *, check: bool = True) -> np.ndarray:
+        """Read frame ``k`` as a 2-D ndarray.
+
+        Raises
+        ------
+        BadFrameError
+            If the frame is unreadable or truncated, not single-channel, of an
+            unsupported dtype, or of another shape or dtype than frame 0.
+        """
+        if not 0 <= k < self._n:
+            raise IndexError(k)
+        name = self.name(k)
+        try:
+            if self._stack is not None:
+                if self._tif is None:
+                    import tifffile
+
+                    self._tif = tifffile.TiffFile(self._stack)
+                img = self._tif.pages[k].asarray()
+            else:
+                img = _read_file(self.files[k])
+        except Exception as exc:  # noqa: BLE001 - truncated/corrupt files raise many types
+            raise BadFrameError(f"frame {name}: unreadable or truncated ({exc})", k) from None
+        img = np.asarray(img)
+        if img.ndim == 3 and img.shape[-1] in (3, 4) or img.ndim == 3 and img.shape[0] in (3, 4):
+            raise BadFrameError(f"frame {name}: RGB/multi-channel image {img.shape}, expected a single-channel frame", k)
+        if img.ndim != 2:
+            raise BadFrameError(f"frame {name}: expected a 2-D single-channel image, got shape {img.shape}", k)
+        if img.dtype not in SUPPORTED_DTYPES:
+            raise BadFrameError(
+                f"frame {name}: dtype {img.dtype} not supported (expected uint8, uint16, float32 or float64)", k
+            )
+        if check:
+            if tuple(img.shape) != self.shape:
+                raise BadFrameError(f"frame {name}: shape {img.shape} differs from the first frame's {self.shape}", k)
+            if img.dtype != self.dtype:
+                raise BadFrameError(f"frame {name}: dtype {img.dtype} differs from the first frame's {self.dtype}", k)
+        return img
+
+    __getitem__ = read
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        for k in range(self._n):
+            yield self.read(k)
+
+    def close(self) -> None:
+        if self._tif is not None:
+            self._tif.close()
+            self._tif = None
+
+    def __getstate__(self):  # picklable for distributed workers: drop the open handle
+        state = self.__dict__.copy()
+        state["_tif"] = None
+        return state
+
+    def __del__(self):
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def read_frame_times(path: str | Path, n_frames: int) -> np.ndarray:
+    """Per-frame times (s) from a CSV: column ``t_s`` (or ``time_s``/``t``), else the first column.
+
+    Raises
+    ------
+    InputError
+        If unreadable, too short for ``n_frames``, non-finite or not strictly increasing.
+    """
+    import pandas as pd
+
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"frame_times {path}: not found")
+    try:
+        df = pd.read_csv(path)
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"frame_times {path}: not a readable CSV ({exc})") from None
+    col = next((c for c in ("t_s", "time_s", "t") if c in df.columns), None)
+    if col is None:
+        if df.shape[1] == 0:
+            raise InputError(f"frame_times {path}: no columns")
+        col = df.columns[0]
+    t = pd.to_numeric(df[col], errors="coerce").to_numpy(dtype=np.float64)
+    if len(t) < n_frames:
+        raise InputError(f"frame_times {path}: {len(t)} times for {n_frames} frames")
+    t = t[:n_frames]
+    if not np.all(np.isfinite(t)):
+        raise InputError(f"frame_times {path}: column {col!r} has non-numeric or missing values")
+    if np.any(np.diff(t) <= 0):
+        raise InputError(f"frame_times {path}: times in column {col!r} must be strictly increasing")
+    return t

@@ -3,6 +3,11 @@
 Speckle frames -> g_I correlation maps -> hot spots -> radial densities ->
 comparison with a local fluidity model. Public functions are imported lazily
 so that ``import dwspipe`` (and the CLI's ``--help``) stay fast.
+
+No submodule shares its name with a public function (``dwspipe.process`` is
+the function, defined in :mod:`dwspipe.pipeline`; ``dwspipe.compare`` is
+defined in :mod:`dwspipe.comparison`): importing a submodule binds its name on
+the package and would shadow a function of the same name.
 """
 
 from __future__ import annotations
@@ -15,13 +20,13 @@ from .errors import InputError
 # public name -> module that defines it
 _LAZY = {
     "correlation_map": "correlate",
-    "process": "process",
+    "process": "pipeline",
     "Scene": "scene",
     "load_scene": "scene",
     "FrameSequence": "frames",
     "synthesize": "synth",
     "radial_density": "density",
-    "compare": "compare",
+    "compare": "comparison",
     "simulate": "model",
     "ModelParams": "model",
 }

@@ -23,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..io import check_writable
-    from ..process import boxes_table, prepare, run_provenance, write_outputs, _run, output_paths
+    from ..pipeline import boxes_table, prepare, run_provenance, write_outputs, _run, output_paths
 
     for path in output_paths(args.out).values():
         check_writable(path, what="--out")

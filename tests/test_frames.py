@@ -1,0 +1,89 @@
+import numpy as np
+import pytest
+import tifffile
+
+from conftest import write_frames
+from dwspipe.errors import InputError
+from dwspipe.frames import BadFrameError, FrameSequence, natural_key, read_frame_times
+
+
+def test_natural_sort(tmp_path, rng):
+    frames = [np.full((8, 8), k, np.uint8) for k in range(12)]
+    write_frames(tmp_path, frames)
+    seq = FrameSequence(tmp_path)
+    assert [p.name for p in seq.files][:3] == ["f0.tif", "f1.tif", "f2.tif"]
+    assert [int(seq.read(k)[0, 0]) for k in range(12)] == list(range(12))
+    assert sorted(["f10.tif", "f2.tif", "F1.tif"], key=natural_key) == ["F1.tif", "f2.tif", "f10.tif"]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+def test_dtypes_and_stack(tmp_path, rng, dtype):
+    frames = [(rng.random((10, 12)) * 200).astype(dtype) for _ in range(3)]
+    tifffile.imwrite(tmp_path / "stack.tif", np.stack(frames), photometric="minisblack")
+    seq = FrameSequence(tmp_path / "stack.tif")
+    assert len(seq) == 3 and seq.shape == (10, 12) and seq.dtype == dtype and seq.kind == "stack"
+    for k in range(3):
+        np.testing.assert_array_equal(seq.read(k), frames[k])
+
+
+def test_png_and_glob_and_exclude(tmp_path, rng):
+    frames = [(rng.random((10, 12)) * 60000).astype(np.uint16) for _ in range(3)]
+    write_frames(tmp_path, frames, fmt="png")
+    (tmp_path / "mask.png").write_bytes((tmp_path / "f0.png").read_bytes())
+    seq = FrameSequence(str(tmp_path / "f*.png"))
+    assert len(seq) == 3 and seq.dtype == np.uint16
+    np.testing.assert_array_equal(seq.read(2), frames[2])
+    seq2 = FrameSequence(tmp_path, exclude=[tmp_path / "mask.png"])
+    assert len(seq2) == 3
+
+
+def test_no_frames(tmp_path):
+    with pytest.raises(InputError, match="no frames found"):
+        FrameSequence(tmp_path)
+    with pytest.raises(InputError, match="no frames found"):
+        FrameSequence(str(tmp_path / "*.tif"))
+    with pytest.raises(InputError, match="no such file"):
+        FrameSequence(tmp_path / "missing")
+
+
+def test_mismatched_frames(tmp_path):
+    write_frames(tmp_path, [np.zeros((8, 8), np.uint8), np.zeros((8, 9), np.uint8), np.zeros((8, 8), np.uint16)])
+    seq = FrameSequence(tmp_path)
+    with pytest.raises(BadFrameError, match="f1.tif.*shape") as e:
+        seq.read(1)
+    assert e.value.index == 1
+    with pytest.raises(BadFrameError, match="f2.tif.*dtype"):
+        seq.read(2)
+
+
+def test_rgb_and_truncated(tmp_path):
+    tifffile.imwrite(tmp_path / "f0.tif", np.zeros((8, 8), np.uint8))
+    tifffile.imwrite(tmp_path / "f1.tif", np.zeros((8, 8, 3), np.uint8), photometric="rgb")
+    data = (tmp_path / "f0.tif").read_bytes()
+    (tmp_path / "f2.tif").write_bytes(data[: len(data) // 2])
+    seq = FrameSequence(tmp_path)
+    with pytest.raises(BadFrameError, match="RGB"):
+        seq.read(1)
+    with pytest.raises(BadFrameError, match="f2.tif.*unreadable"):
+        seq.read(2)
+
+
+def test_pickle_stack(tmp_path, rng):
+    import pickle
+
+    tifffile.imwrite(tmp_path / "s.tif", (rng.random((3, 6, 6)) * 9).astype(np.uint8), photometric="minisblack")
+    seq = FrameSequence(tmp_path / "s.tif")
+    seq.read(1)
+    seq2 = pickle.loads(pickle.dumps(seq))
+    np.testing.assert_array_equal(seq2.read(2), seq.read(2))
+
+
+def test_frame_times(tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("t_s\n0\n9.5\n21\n")
+    np.testing.assert_array_equal(read_frame_times(p, 3), [0, 9.5, 21])
+    with pytest.raises(InputError, match="3 times for 4 frames"):
+        read_frame_times(p, 4)
+    p.write_text("t_s\n0\n5\n5\n")
+    with pytest.raises(InputError, match="strictly increasing"):
+        read_frame_times(p, 3)

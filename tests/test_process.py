@@ -1,0 +1,203 @@
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pandas as pd
+import pytest
+import tifffile
+
+import dwspipe
+from conftest import speckle_frames, write_frames
+from dwspipe.cli import main
+from dwspipe.io import read_provenance
+from dwspipe.pipeline import output_paths
+from dwspipe.schema import BOXES, PAIRS, SPOTS
+
+SCENE = """
+[camera]
+pixel_size_um = 100.0
+frame_interval_s = 10.0
+[cell]
+center_px = [0.0, 0.0]
+r_inner_mm = 2.0
+r_outer_mm = 30.0
+[analysis]
+box_px = 16
+threshold = 0.5
+"""
+
+
+@pytest.fixture
+def seqdir(tmp_path, rng):
+    hot = {2: [(slice(32, 64), slice(48, 80))], 4: [(slice(80, 112), slice(16, 48))]}
+    frames = speckle_frames(rng, 6, (128, 160), hot=hot)
+    d = tmp_path / "frames"
+    write_frames(d, frames)
+    (d / "scene.toml").write_text(SCENE)
+    return d
+
+
+def dtypes(df):
+    return {c: str(t) for c, t in df.dtypes.items()}
+
+
+def test_process_api_finds_injected_spots(seqdir):
+    spots, pairs = dwspipe.process(seqdir)
+    assert list(spots.frame) == [2, 4]
+    np.testing.assert_allclose(spots[["x_px", "y_px"]].to_numpy(), [[64, 48], [32, 96]], atol=8)
+    assert (spots.n_boxes == 4).all()
+    assert list(pairs.frame) == [1, 2, 3, 4, 5] and list(pairs.n_spots) == [0, 1, 0, 1, 0]
+    np.testing.assert_allclose(pairs.t_s, [10, 20, 30, 40, 50])
+    np.testing.assert_allclose(pairs.dt_s, 10.0)
+    assert (pairs.gI_median > 0.9).all() and not pairs.excluded.any()
+    assert spots.r_mm.notna().all()
+    np.testing.assert_allclose(spots.r_mm, np.hypot(spots.x_px, spots.y_px) * 0.1)
+    assert spots.attrs["dwspipe"]["frame_shape"] == [128, 160]
+
+
+def test_cli_writes_three_tables_with_provenance(seqdir, tmp_path, capsys):
+    out = tmp_path / "out" / "spots.parquet"
+    out.parent.mkdir()
+    assert main(["process", str(seqdir), "--out", str(out), "--quiet", "--maps", str(tmp_path / "m.tif")]) == 0
+    paths = output_paths(out)
+    spots = pd.read_parquet(paths["spots"])
+    pairs = pd.read_parquet(paths["pairs"])
+    boxes = pd.read_parquet(paths["boxes"])
+    assert dtypes(spots) == SPOTS
+    assert dtypes(pairs.drop(columns="undefined_boxes")) == {k: v for k, v in PAIRS.items() if k != "undefined_boxes"}
+    assert dtypes(boxes) == BOXES
+    prov = read_provenance(out)
+    assert prov["n_frames"] == 6 and prov["scene"]["cell"]["r_outer_mm"] == 30.0
+    assert prov["dependencies"]["numpy"] and prov["created_utc"].endswith("+00:00")
+    assert json.loads(json.dumps(prov)) == prov
+    maps = tifffile.imread(tmp_path / "m.tif")
+    assert maps.shape == (5, 8, 10) and maps.dtype == np.float32
+    # analysed boxes are those whose centre lies in the annulus 2..30 mm
+    r = np.hypot(boxes.x_px, boxes.y_px) * 0.1
+    assert ((r >= 2) & (r <= 30)).all()
+    assert np.isnan(maps[0][~np.isin(np.arange(80).reshape(8, 10), boxes.flat)]).all()
+    assert not list(tmp_path.glob("out/.*tmp*"))
+
+
+def test_empty_result_keeps_schema(tmp_path, rng):
+    write_frames(tmp_path / "f", speckle_frames(rng, 3, (64, 64)))
+    spots, pairs = dwspipe.process(tmp_path / "f", center_px=(0, 0), pixel_size_um=50.0)
+    assert len(spots) == 0 and dtypes(spots) == SPOTS and len(pairs) == 2
+
+
+def test_global_decorrelation_is_excluded(tmp_path, rng):
+    frames = speckle_frames(rng, 4, (64, 64), hot={2: [(slice(0, 64), slice(0, 64))]})
+    write_frames(tmp_path / "f", frames)
+    spots, pairs = dwspipe.process(tmp_path / "f", center_px=(0, 0), pixel_size_um=50.0)
+    assert list(pairs.excluded) == [False, True, False]
+    assert pairs.n_spots.tolist() == [0, 0, 0] and len(spots) == 0
+    assert pairs.hot_fraction.iloc[1] > 0.9
+    # a looser exclusion keeps the spot
+    spots, pairs = dwspipe.process(tmp_path / "f", center_px=(0, 0), pixel_size_um=50.0, exclude_fraction=1.0)
+    assert not pairs.excluded.any() and len(spots) == 1
+
+
+def test_no_scene_warns_once_and_reports_pixels(tmp_path, rng):
+    write_frames(tmp_path / "f", speckle_frames(rng, 3, (64, 64), hot={1: [(slice(0, 32), slice(0, 32))]}))
+    with pytest.warns(dwspipe.errors.DwspipeWarning, match="pixels only") as rec:
+        spots, _ = dwspipe.process(tmp_path / "f")
+    assert len(rec) == 1
+    assert len(spots) == 1 and np.isnan(spots.r_mm).all() and spots.x_px.notna().all()
+
+
+def test_constant_boxes_are_undefined_not_counted(tmp_path, rng):
+    frames = speckle_frames(rng, 3, (64, 64))
+    for f in frames:
+        f[:16, :16] = 65535  # saturated box: zero variance -> NaN, never hot
+    write_frames(tmp_path / "f", frames)
+    spots, pairs = dwspipe.process(tmp_path / "f", center_px=(0, 0), pixel_size_um=50.0)
+    assert len(spots) == 0
+    assert (pairs.n_valid_boxes == 15).all()
+    assert [list(u) for u in pairs.undefined_boxes] == [[0], [0]]
+
+
+def test_mask_restricts_analysed_boxes(tmp_path, rng):
+    import cv2
+
+    frames = speckle_frames(rng, 3, (64, 64), hot={1: [(slice(0, 32), slice(0, 32))]})
+    d = tmp_path / "f"
+    write_frames(d, frames)
+    mask = np.zeros((64, 64), np.uint8)
+    mask[:, 32:] = 255
+    cv2.imwrite(str(d / "mask.png"), mask)
+    spots, pairs = dwspipe.process(d, mask=d / "mask.png", center_px=(0, 0), pixel_size_um=50.0)
+    assert len(spots) == 0 and (pairs.n_valid_boxes == 8).all()
+    assert len(pairs) == 2  # the mask file in the frames folder is not a frame
+
+
+# --- bad input: exit 2, one line naming the culprit, nothing written --------------------------
+
+
+def _bad(tmp_path, capsys, argv, words):
+    out = tmp_path / "o.parquet"
+    rc = main(["process", *argv, "--out", str(out), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2
+    assert len(err) == 1 and err[0].startswith("dwspipe: error:"), err
+    for w in words:
+        assert w in err[0], err
+    assert not out.exists() and not list(tmp_path.glob(".o.parquet*"))
+    assert not list(tmp_path.glob("o.*.parquet"))
+
+
+def test_bad_missing_and_empty_dir(tmp_path, capsys):
+    _bad(tmp_path, capsys, [str(tmp_path / "nope")], ["nope", "no such"])
+    (tmp_path / "empty").mkdir()
+    _bad(tmp_path, capsys, [str(tmp_path / "empty")], ["empty", "no frames found"])
+
+
+def test_bad_frames(tmp_path, capsys, rng):
+    write_frames(tmp_path / "one", [np.zeros((32, 32), np.uint8)])
+    _bad(tmp_path, capsys, [str(tmp_path / "one")], ["at least two"])
+    write_frames(tmp_path / "shape", [np.zeros((32, 32), np.uint8), np.zeros((32, 48), np.uint8)])
+    _bad(tmp_path, capsys, [str(tmp_path / "shape")], ["f1.tif", "shape"])
+    write_frames(tmp_path / "dt", [np.zeros((32, 32), np.uint8), np.zeros((32, 32), np.uint16)])
+    _bad(tmp_path, capsys, [str(tmp_path / "dt")], ["f1.tif", "dtype"])
+    d = tmp_path / "rgb"
+    d.mkdir()
+    tifffile.imwrite(d / "a0.tif", np.zeros((32, 32, 3), np.uint8), photometric="rgb")
+    tifffile.imwrite(d / "a1.tif", np.zeros((32, 32, 3), np.uint8), photometric="rgb")
+    _bad(tmp_path, capsys, [str(d)], ["a0.tif", "RGB"])
+    frames = speckle_frames(rng, 3, (32, 32))
+    paths = write_frames(tmp_path / "trunc", frames)
+    data = paths[1].read_bytes()
+    paths[1].write_bytes(data[: len(data) // 3])
+    _bad(tmp_path, capsys, [str(tmp_path / "trunc")], ["f1.tif", "truncated"])
+
+
+def test_bad_parameters(tmp_path, capsys, rng):
+    import cv2
+
+    d = tmp_path / "f"
+    write_frames(d, speckle_frames(rng, 3, (32, 32)))
+    cv2.imwrite(str(tmp_path / "mask.png"), np.ones((16, 16), np.uint8))
+    _bad(tmp_path, capsys, [str(d), "--mask", str(tmp_path / "mask.png")], ["mask", "shape"])
+    _bad(tmp_path, capsys, [str(d), "--box-px", "64"], ["box_px", "larger than the frame"])
+    _bad(tmp_path, capsys, [str(d), "--threshold", "1.5"], ["threshold", "(-1, 1]"])
+    _bad(tmp_path, capsys, [str(d), "--threshold", "-1"], ["threshold"])
+    _bad(tmp_path, capsys, [str(d), "--pixel-size-um", "0"], ["pixel_size_um", "positive"])
+    _bad(tmp_path, capsys, [str(d), "--frame-interval-s", "-10"], ["frame_interval_s", "positive"])
+    scene = tmp_path / "bad.toml"
+    scene.write_text("[analysis]\nthreshhold = 0.5\n")
+    _bad(tmp_path, capsys, [str(d), "--scene", str(scene)], ["bad.toml", "threshhold"])
+    rc = main(["process", str(d), "--out", str(tmp_path / "no" / "dir" / "o.parquet"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "does not exist" in err[0]
+
+
+def test_cli_subprocess_no_traceback(tmp_path):
+    r = subprocess.run(
+        [sys.executable, "-m", "dwspipe", "process", str(tmp_path / "missing"), "--out", str(tmp_path / "o.parquet")],
+        capture_output=True,
+        text=True,
+    )
+    assert r.returncode == 2
+    assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
+    r = subprocess.run([sys.executable, "-m", "dwspipe", "--version"], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == f"dwspipe {dwspipe.__version__}"

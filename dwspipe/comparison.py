@@ -447,6 +447,12 @@ def compare(
             "used": used,
         }
     )
+    for k, col in enumerate(("annulus", "window")):
+        if col in d.columns:
+            table.insert(k, col, d[col].astype("int64").to_numpy())
+    for col in ("n_pairs", "annulus_partial", "window_partial"):
+        if col in d.columns:
+            table[col] = d[col].to_numpy()
     return CompareResult(
         table=table,
         constant=float(C),
@@ -464,13 +470,27 @@ def compare(
 # --------------------------------------------------------------------------- model over the observed region
 
 
-def _bin_index(values: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Index of the bin ``lo <= v < hi`` (the last bin also takes ``v == hi``); -1 if none."""
+def _bin_index(values: np.ndarray, lo: np.ndarray, hi: np.ndarray, *, left_open: bool = False) -> np.ndarray:
+    """Index of the bin holding each value; -1 if none.
+
+    Annuli (``left_open=False``) are ``lo <= v < hi`` with the outermost
+    also taking ``v == hi``; windows (``left_open=True``) are ``lo < v <= hi``,
+    as in :func:`dwspipe.radial_density` (a pair, named by its later frame,
+    belongs to the window holding its ``t_s``). Edges match to a relative
+    tolerance of 1e-9.
+    """
     values = np.asarray(values, dtype=np.float64)
     idx = np.full(values.shape, -1, dtype=np.int64)
-    last = int(np.argmax(hi)) if len(hi) else -1
-    for k in range(len(lo)):
-        inside = (values >= lo[k]) & ((values < hi[k]) | ((k == last) & (values <= hi[k])))
+    if not len(lo):
+        return idx
+    eps = 1e-9 * max(1.0, float(np.max(np.abs(np.concatenate([lo, hi])))))
+    order = np.argsort(lo)
+    last = int(order[-1])
+    for k in order:
+        if left_open:
+            inside = (values > lo[k] + eps) & (values <= hi[k] + eps)
+        else:
+            inside = (values >= lo[k] - eps) & ((values < hi[k] - eps) | ((k == last) & (values <= hi[k] + eps)))
         idx[inside & (idx < 0)] = k
     return idx
 
@@ -504,44 +524,8 @@ def _unit_rates(int_f: np.ndarray, i0: np.ndarray, i1: np.ndarray, time_scale_s:
     return time_scale_s * (int_f[i1, :] - int_f[i0, :])
 
 
-def observed_model_counts(
-    int_f: np.ndarray,
-    *,
-    radii_mm: np.ndarray,
-    times_s: np.ndarray,
-    boxes: pd.DataFrame,
-    pairs: pd.DataFrame,
-    density: pd.DataFrame,
-    time_scale_s: float,
-) -> pd.DataFrame:
-    """Integrate a fluidity over the observed boxes and usable pairs of each bin.
-
-    Parameters
-    ----------
-    int_f : ndarray (len(times_s), len(radii_mm))
-        ``F(r, t) = ∫_0^t f dτ`` in model time units, at ``times_s / time_scale_s``.
-    radii_mm : ndarray
-        Radii of the columns of ``int_f``; every analysed box radius must be one of them.
-    times_s : ndarray
-        Times of the rows of ``int_f``, seconds; must contain every pair's
-        ``t_s`` and ``t_s - dt_s``.
-    boxes : DataFrame
-        Analysed boxes (``r_mm``, ``area_mm2``, ``flat``).
-    pairs : DataFrame
-        Pair table (``frame``, ``t_s``, ``dt_s``, ``excluded``, ``missing``, ``undefined_boxes``).
-    density : DataFrame
-        Measured density table: provides the annuli and windows.
-    time_scale_s : float
-        Seconds per model time unit.
-
-    Returns
-    -------
-    DataFrame
-        The density table's bins with ``model_unit_count`` (expected count
-        for C = 1), ``exposure_mm2_s`` (Σ over usable pairs of dt × observed
-        box area) and ``density_per_mm2_s`` (their ratio: the model's
-        exposure-weighted mean of ``f``, for C = 1).
-    """
+def _observed_unit_counts(int_f, radii_mm, times_s, boxes, pairs, density, time_scale_s):
+    """Core of :func:`observed_model_counts`; also returns the per-pair pieces."""
     _require_columns(boxes, ["r_mm", "area_mm2", "flat"], "boxes")
     _require_columns(density, _KEYS, "density")
     usable = _usable_pairs(pairs)
@@ -557,7 +541,7 @@ def observed_model_counts(
     t1 = usable["t_s"].to_numpy(dtype=np.float64)
     t0 = t1 - usable["dt_s"].to_numpy(dtype=np.float64)
     i1, i0 = _lookup(times_s, t1, "pair time"), _lookup(times_s, t0, "pair start time")
-    w_idx = _bin_index(t1, win[:, 0], win[:, 1])
+    w_idx = _bin_index(t1, win[:, 0], win[:, 1], left_open=True)
     D = _unit_rates(np.asarray(int_f, dtype=np.float64), i0, i1, time_scale_s)  # (P, U)
     n_a, n_w = len(ann), len(win)
     # area of each annulus at each unique radius
@@ -593,9 +577,59 @@ def observed_model_counts(
         iw = w_of[(round(r.t_start_s, 12), round(r.t_end_s, 12))]
         c, e = counts[ia, iw], expo[ia, iw]
         rows.append((r.r_min_mm, r.r_max_mm, r.t_start_s, r.t_end_s, c, e, c / e if e > 0 else np.nan))
-    return pd.DataFrame(
+    table = pd.DataFrame(
         rows, columns=[*_KEYS, "model_unit_count", "exposure_mm2_s", "density_per_mm2_s"]
     ).astype("float64")
+    return table, usable, per_pair, ann, i1
+
+
+def observed_model_counts(
+    int_f: np.ndarray,
+    *,
+    radii_mm: np.ndarray,
+    times_s: np.ndarray,
+    boxes: pd.DataFrame,
+    pairs: pd.DataFrame,
+    density: pd.DataFrame,
+    time_scale_s: float,
+) -> pd.DataFrame:
+    """Integrate a fluidity over the observed boxes and usable pairs of each bin.
+
+    A box belongs to the annulus ``r_min_mm <= r_b < r_max_mm`` of its centre
+    (the outermost annulus also takes ``r_b == r_max_mm``); a pair to the window
+    ``t_start_s < t_p <= t_end_s`` of its time (the later frame's), with the
+    hot spots it contributes: the same assignment as :func:`dwspipe.radial_density`.
+
+    Parameters
+    ----------
+    int_f : ndarray (len(times_s), len(radii_mm))
+        ``F(r, t) = ∫_0^t f dτ`` in model time units, at ``times_s / time_scale_s``.
+    radii_mm : ndarray
+        Radii of the columns of ``int_f``; every analysed box radius must be one of them.
+    times_s : ndarray
+        Times of the rows of ``int_f``, seconds; must contain every usable
+        pair's ``t_s`` and ``t_s - dt_s``.
+    boxes : DataFrame
+        Analysed boxes (``r_mm``, ``area_mm2``, ``flat``).
+    pairs : DataFrame
+        Pair table (``frame``, ``t_s``, ``dt_s``, ``excluded``, ``missing``,
+        ``undefined_boxes``); excluded and missing pairs are left out, and so
+        is each pair's undefined boxes' contribution.
+    density : DataFrame
+        Measured density table: provides the annuli and windows.
+    time_scale_s : float
+        Seconds per model time unit.
+
+    Returns
+    -------
+    DataFrame
+        The density table's bins (same order) with ``model_unit_count``
+        (expected count for C = 1: ``time_scale_s Σ_p Σ_b A_b ΔF``),
+        ``exposure_mm2_s`` (Σ over usable pairs of dt × observed box area) and
+        ``density_per_mm2_s`` (their ratio: the exposure-weighted mean of ``f``).
+    """
+    table, *_ = _observed_unit_counts(int_f, radii_mm, times_s, boxes, pairs, density, time_scale_s)
+    return table
 
 
 def _lookup(grid: np.ndarray, values: np.ndarray, what: str) -> np.ndarray:
@@ -613,8 +647,6 @@ def _lookup(grid: np.ndarray, values: np.ndarray, what: str) -> np.ndarray:
 
 def _scene_model(scene, *, overrides: dict | None = None):
     """ModelParams and time scale of a scene (InputError naming missing keys)."""
-    from .model import params_from_scene
-
     if overrides:
         scene = scene.with_overrides(**overrides)
     missing = []
@@ -636,6 +668,8 @@ def _scene_model(scene, *, overrides: dict | None = None):
     if missing:
         where = scene.source or "scene"
         raise InputError(f"{where}: the comparison needs {', '.join(missing)}")
+    from .model import params_from_scene
+
     return params_from_scene(scene), float(scene.model.time_scale_s)
 
 
@@ -880,7 +914,10 @@ def regime_slopes(t_s, nc, strain, *, modulation_start_s: float | None) -> pd.Da
     t_s, nc, strain : array_like
         Times (ascending), cumulative counts and strain at those times.
     modulation_start_s : float or None
-        Boundary between the regimes; None (no modulation) gives one regime.
+        Boundary between the regimes: "before" is ``t < modulation_start_s``,
+        "after" ``t >= modulation_start_s`` (as in
+        :func:`dwspipe.mechanics.strain_fits`); None (no modulation) puts every
+        point "before" and leaves "after" NaN.
 
     Returns
     -------
@@ -896,11 +933,11 @@ def regime_slopes(t_s, nc, strain, *, modulation_start_s: float | None) -> pd.Da
     t, nc, g = t[ok], nc[ok], g[ok]
     rows = []
     if modulation_start_s is None:
-        regimes = [("before", -np.inf, np.inf)]
+        regimes = [("before", -np.inf, np.inf), ("after", np.inf, np.inf)]
     else:
         regimes = [("before", -np.inf, modulation_start_s), ("after", modulation_start_s, np.inf)]
     for name, a, b in regimes:
-        sel = (t >= a) & (t <= b)
+        sel = (t >= a) & (t < b) if name == "before" else (t >= a)
         if sel.sum() < 2:
             rows.append((name, np.nan, np.nan, np.nan, np.nan, np.nan, np.nan))
             continue
@@ -951,3 +988,158 @@ def nc_curves(
         }
     )
 
+
+
+# --------------------------------------------------------------------------- the whole comparison
+
+
+def side_by_side_slopes(curves: pd.DataFrame, *, modulation_start_s: float | None) -> pd.DataFrame:
+    """Regime slopes of N_c against strain, measured and modelled, in one table.
+
+    Two estimates per regime: ``slope_*`` = ΔN_c/Δγ over the regime (see
+    :func:`regime_slopes`; Poisson standard error) and ``ols_slope_*``, the
+    straight-line fit of :func:`dwspipe.mechanics.strain_fits` that
+    ``dwspipe curves`` reports (its standard error, from the scatter of a
+    cumulative count's correlated points, is too small and is not repeated here).
+
+    Columns: ``regime``, ``t_start_s``, ``t_end_s``, ``slope_measured``,
+    ``stderr_measured`` (NaN without a measured strain), ``slope_model``,
+    ``ratio`` (measured / model) and ``ratio_stderr``, ``ols_slope_measured``,
+    ``ols_slope_model``.
+    """
+    from .mechanics import strain_fits
+
+    meas = regime_slopes(curves["t_s"], curves["nc_measured"], curves["strain_measured"], modulation_start_s=modulation_start_s)
+    mod = regime_slopes(curves["t_s"], curves["nc_model"], curves["strain_model"], modulation_start_s=modulation_start_s)
+    split = math.inf if modulation_start_s is None else float(modulation_start_s)
+    ols_meas = strain_fits(curves["t_s"], curves["strain_measured"], curves["nc_measured"], modulation_start_s=split)
+    ols_mod = strain_fits(curves["t_s"], curves["strain_model"], curves["nc_model"], modulation_start_s=split)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = meas["slope"].to_numpy() / mod["slope"].to_numpy()
+        ratio_se = meas["stderr"].to_numpy() / np.abs(mod["slope"].to_numpy())
+    return pd.DataFrame(
+        {
+            "regime": mod["regime"],
+            "t_start_s": mod["t_start_s"],
+            "t_end_s": mod["t_end_s"],
+            "slope_measured": meas["slope"],
+            "stderr_measured": meas["stderr"],
+            "slope_model": mod["slope"],
+            "ratio": ratio,
+            "ratio_stderr": ratio_se,
+            "ols_slope_measured": ols_meas["slope"].to_numpy(),
+            "ols_slope_model": ols_mod["slope"].to_numpy(),
+        }
+    )
+
+
+def mechanics_strain(scene):
+    """``strain(t_s)`` from the scene's mechanical log (``[mechanics]``), NaN outside it."""
+    from .mechanics import align_strain, read_mechanics
+
+    log = read_mechanics(scene=scene)
+    return lambda t_s: align_strain(log, t_s)
+
+
+def run_comparison(
+    spots: pd.DataFrame,
+    pairs: pd.DataFrame,
+    boxes: pd.DataFrame,
+    scene,
+    *,
+    annulus_mm: float | None = None,
+    window_s: float | None = None,
+    start_s: float | None = None,
+    fit: str | dict | None = None,
+    measured_strain=None,
+    rtol: float = 1e-8,
+) -> CompareResult:
+    """The full comparison of one run, as ``dwspipe compare`` does it.
+
+    Measured radial density (:func:`dwspipe.radial_density`) → model
+    integrated over the observed boxes and pairs (:func:`model_density`) →
+    optional bounded fit of model parameters (:func:`fit_parameters`) →
+    :func:`compare` → N_c against strain, measured and modelled, and their
+    regime slopes.
+
+    Parameters
+    ----------
+    spots, pairs, boxes : DataFrame
+        The three tables written by ``dwspipe process``.
+    scene : Scene
+        With ``[protocol]``, ``[model]`` and the cell geometry.
+    annulus_mm, window_s, start_s : float, optional
+        Binning (default: the scene's ``[density]`` section).
+    fit : str or dict, optional
+        Model parameters to fit as well, ``"a,time_scale_s"`` or with bounds
+        ``"a=0.5:2"`` (see :data:`FITTABLE`).
+    measured_strain : callable or None
+        ``measured_strain(t_s) -> strain`` from the mechanics log, or None.
+    rtol : float
+        Model solver tolerance.
+
+    Returns
+    -------
+    CompareResult
+        With ``fit``, ``slopes`` and ``curves`` filled in; ``extra`` holds the
+        fitted scene values (``"scene_fitted"``) and the binning.
+    """
+    from .density import radial_density
+
+    _scene_model(scene)  # missing keys first, before any work
+    dens_opts = scene.density
+    annulus_mm = dens_opts.annulus_mm if annulus_mm is None else annulus_mm
+    window_s = dens_opts.window_s if window_s is None else window_s
+    start_s = dens_opts.start_s if start_s is None else start_s
+    density = radial_density(spots, pairs, scene, boxes=boxes, annulus_mm=annulus_mm, window_s=window_s, start_s=start_s)
+    if not len(density):
+        raise InputError("density: no (annulus, window) bin: nothing to compare")
+    bounds = parse_fit(fit) if isinstance(fit, str) or isinstance(fit, (list, tuple)) else dict(fit or {})
+    overrides: dict[str, float] = {}
+    pfit = None
+    if bounds:
+        names = list(bounds)
+        x0 = np.array([_scene_value(scene, nm) for nm in names], dtype=np.float64)
+        first = model_density(scene, boxes, pairs, density, rtol=rtol)
+        counts = density["count"].to_numpy(dtype=np.float64)
+        expo = (density["observed_area_mm2"] * density["observed_time_s"]).to_numpy(dtype=np.float64)
+        use = np.isfinite(expo) & (expo > 0) & (first["model_unit_count"].to_numpy() > 0) & np.isfinite(counts)
+
+        def evaluate(theta):
+            try:
+                md = model_density(scene, boxes, pairs, density, rtol=rtol, overrides=dict(zip(names, theta)))
+            except InputError:  # e.g. a trial value that makes the model blow up inside the run
+                return np.full(int(use.sum()), np.nan)
+            return md["model_unit_count"].to_numpy(dtype=np.float64)[use]
+
+        pfit = fit_parameters(evaluate, counts[use], x0, names=names, bounds=[bounds[n] for n in names])
+        overrides = {nm: float(v) for nm, v in zip(names, pfit.values[1:])}
+    params, tau, res, radii, times_s, int_f = _simulate_observed(scene, boxes, pairs, rtol=rtol, overrides=overrides)
+    mtable, usable, per_pair, ann, i1 = _observed_unit_counts(int_f, radii, times_s, boxes, pairs, density, tau)
+    result = compare(density, mtable, n_fitted=len(overrides))
+    # N_c against strain over the observed region (spots inside the annuli, usable pairs)
+    model_strain = np.asarray(res.mean_strain, dtype=np.float64)[i1]
+    meas = None if measured_strain is None else np.asarray(measured_strain(usable["t_s"].to_numpy(dtype=np.float64)))
+    curves = nc_curves(
+        spots, usable, per_pair.sum(axis=1), result.constant, model_strain=model_strain, measured_strain=meas
+    )
+    mstart = scene.protocol.modulation_start_s if scene.protocol.waveform != "none" and scene.protocol.delta_pa > 0 else None
+    slopes = side_by_side_slopes(curves, modulation_start_s=mstart)
+    extra = {
+        "annulus_mm": float(annulus_mm),
+        "window_s": float(window_s),
+        "start_s": float(start_s),
+        "scene_fitted": overrides,
+        "model_params": {k: (v if isinstance(v, str) else float(v)) for k, v in dataclasses.asdict(params).items()},
+    }
+    return result.with_(fit=pfit, slopes=slopes, curves=curves, extra=extra)
+
+
+def _scene_value(scene, name: str) -> float:
+    sec = FITTABLE[name]
+    v = getattr(getattr(scene, sec), name)
+    if v is None:
+        raise InputError(f"--fit: the scene has no [{sec}] {name} to start from")
+    if not v > 0:
+        raise InputError(f"--fit: [{sec}] {name} must be > 0 to be fitted, got {v!r}")
+    return float(v)

@@ -1,0 +1,180 @@
+"""Benchmark: g_I maps of 2048x2048 uint16 pairs, ms per pair, side by side.
+
+Measured in one run, methods interleaved within every repeat (the machine is
+shared; medians over repeats are reported):
+
+- ``dwspipe``: full streaming usage as in :func:`dwspipe.process`: per pair one
+  :func:`~dwspipe.correlate.frame_box_stats` (of the new frame; the older
+  frame's statistics are reused) and one :func:`~dwspipe.correlate.pair_correlation`;
+- ``dwspipe quarter ring`` / ``dwspipe quarter quadrant``: the same with an
+  analysed region of a quarter of the boxes (an annulus; one image quadrant);
+- ``numpy``: a vectorised two-pass NumPy reference (reshape into boxes);
+- ``opencv``: ``cv2.resize(..., INTER_AREA)`` box means of I, J, I^2, J^2, IJ
+  (float32), then ``cov / sqrt(var var)``;
+- ``roofline``: one parallel Numba pass that only sums both frames.
+
+All methods cycle over more frames than fit in the 32 MiB L3 cache (default 12
+frames = 96 MiB), as a real sequence does. Run::
+
+    NUMBA_CACHE_DIR=$PWD/.numba_cache python benchmarks/bench_correlation.py [--repeats 15]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import cv2
+import numba
+import numpy as np
+
+from dwspipe.correlate import frame_box_stats, pair_correlation
+from dwspipe.kernels.correlation import sum_two_frames
+
+TARGETS = {"numpy": 30.0, "opencv": 8.0, "roofline": 3.0, "quarter": 0.40}
+
+
+def numpy_reference(a, b, box):
+    """Vectorised two-pass NumPy g_I (float64)."""
+    ny, nx = a.shape[0] // box, a.shape[1] // box
+    A = a[: ny * box, : nx * box].astype(np.float64).reshape(ny, box, nx, box)
+    B = b[: ny * box, : nx * box].astype(np.float64).reshape(ny, box, nx, box)
+    A = A - A.mean(axis=(1, 3), keepdims=True)
+    B = B - B.mean(axis=(1, 3), keepdims=True)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return (A * B).sum(axis=(1, 3)) / np.sqrt((A * A).sum(axis=(1, 3)) * (B * B).sum(axis=(1, 3)))
+
+
+def opencv_route(a, b, box):
+    """Box means by INTER_AREA resizing of I, J, I^2, J^2 and IJ (float32)."""
+    ny, nx = a.shape[0] // box, a.shape[1] // box
+    fa = a[: ny * box, : nx * box].astype(np.float32)
+    fb = b[: ny * box, : nx * box].astype(np.float32)
+
+    def mean(x):
+        return cv2.resize(x, (nx, ny), interpolation=cv2.INTER_AREA)
+
+    ma, mb = mean(fa), mean(fb)
+    caa = mean(cv2.multiply(fa, fa)) - ma * ma
+    cbb = mean(cv2.multiply(fb, fb)) - mb * mb
+    cab = mean(cv2.multiply(fa, fb)) - ma * mb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return cab / np.sqrt(caa * cbb)
+
+
+def quarter_ring(grid):
+    """An annulus centred on the image holding a quarter of the boxes."""
+    ny, nx = grid
+    y, x = np.mgrid[0:ny, 0:nx]
+    r = np.hypot(y + 0.5 - ny / 2, x + 0.5 - nx / 2)
+    r_in = 0.35 * min(ny, nx)
+    order = np.sort(r[r >= r_in])
+    r_out = order[int(0.25 * ny * nx) - 1]
+    return (r >= r_in) & (r <= r_out)
+
+
+def quarter_quadrant(grid):
+    ny, nx = grid
+    act = np.zeros(grid, dtype=bool)
+    act[: ny // 2, : nx // 2] = True
+    return act
+
+
+def make_frames(n, shape, seed):
+    """Speckle-like uint16 frames: exponential intensities, successive frames partly correlated."""
+    rng = np.random.default_rng(seed)
+    field = rng.standard_normal(shape) + 1j * rng.standard_normal(shape)
+    frames = []
+    for _ in range(n):
+        field = 0.95 * field + np.sqrt(1 - 0.95**2) * (rng.standard_normal(shape) + 1j * rng.standard_normal(shape))
+        frames.append(np.clip(np.abs(field) ** 2 * 4000.0, 0, 65535).astype(np.uint16))
+    return frames
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--repeats", type=int, default=15)
+    p.add_argument("--frames", type=int, default=12, help="frames cycled (12 x 8 MiB > 32 MiB L3)")
+    p.add_argument("--pairs", type=int, default=24, help="pairs per repeat for the Numba methods")
+    p.add_argument("--slow-pairs", type=int, default=3, help="pairs per repeat for NumPy and OpenCV")
+    p.add_argument("--box", type=int, default=16)
+    p.add_argument("--size", type=int, default=2048)
+    args = p.parse_args(argv)
+
+    box, nf = args.box, args.frames
+    frames = make_frames(nf, (args.size, args.size), 0)
+    grid = (args.size // box, args.size // box)
+    full = np.ones(grid, dtype=bool)
+    regions = {"dwspipe": full, "dwspipe quarter ring": quarter_ring(grid), "dwspipe quarter quadrant": quarter_quadrant(grid)}
+    out = np.zeros(args.size, dtype=np.uint32)
+
+    # compile and check agreement once
+    g = pair_correlation(frames[0], frames[1], frame_box_stats(frames[0], box=box, active=full),
+                         frame_box_stats(frames[1], box=box, active=full), box=box, active=full)
+    ref = numpy_reference(frames[0], frames[1], box)
+    err_kernel = float(np.nanmax(np.abs(g - ref)))
+    err_cv = float(np.nanmax(np.abs(opencv_route(frames[0], frames[1], box) - ref)))
+    sum_two_frames(frames[0], frames[1], out)
+
+    state = {"k": 0}
+
+    def streaming(active):
+        def run(npairs):
+            k = state["k"]
+            st = frame_box_stats(frames[k % nf], box=box, active=active)
+            t0 = time.perf_counter()
+            for _ in range(npairs):
+                k += 1
+                nxt = frame_box_stats(frames[k % nf], box=box, active=active)
+                pair_correlation(frames[(k - 1) % nf], frames[k % nf], st, nxt, box=box, active=active)
+                st = nxt
+            state["k"] = k
+            return (time.perf_counter() - t0) / npairs
+        return run
+
+    def per_pair(fn):
+        def run(npairs):
+            k = state["k"]
+            t0 = time.perf_counter()
+            for _ in range(npairs):
+                k += 1
+                fn(frames[(k - 1) % nf], frames[k % nf])
+            state["k"] = k
+            return (time.perf_counter() - t0) / npairs
+        return run
+
+    methods = {name: (streaming(act), args.pairs) for name, act in regions.items()}
+    methods["numpy"] = (per_pair(lambda a, b: numpy_reference(a, b, box)), args.slow_pairs)
+    methods["opencv"] = (per_pair(lambda a, b: opencv_route(a, b, box)), args.slow_pairs)
+    methods["roofline"] = (per_pair(lambda a, b: sum_two_frames(a, b, out)), args.pairs)
+
+    times = {name: [] for name in methods}
+    for _ in range(args.repeats):
+        for name, (run, npairs) in methods.items():
+            times[name].append(run(npairs))
+    med = {name: float(np.median(v)) * 1e3 for name, v in times.items()}
+    lo = {name: float(np.min(v)) * 1e3 for name, v in times.items()}
+    ratio_per_repeat = lambda num, den: float(np.median(np.array(times[num]) / np.array(times[den])))  # noqa: E731
+
+    print(f"g_I of {args.size}x{args.size} uint16 pairs, box {box}, {nf} frames cycled "
+          f"({nf * frames[0].nbytes / 2**20:.0f} MiB), {numba.get_num_threads()} threads, {args.repeats} repeats")
+    print(f"{'method':28s} {'median ms/pair':>15s} {'min ms/pair':>12s}")
+    for name in methods:
+        print(f"{name:28s} {med[name]:15.3f} {lo[name]:12.3f}")
+    d = med["dwspipe"]
+    rows = [
+        ("speed-up vs numpy", med["numpy"] / d, ratio_per_repeat("numpy", "dwspipe"), f">= {TARGETS['numpy']:.0f}", med["numpy"] / d >= TARGETS["numpy"]),
+        ("speed-up vs opencv", med["opencv"] / d, ratio_per_repeat("opencv", "dwspipe"), f">= {TARGETS['opencv']:.0f}", med["opencv"] / d >= TARGETS["opencv"]),
+        ("cost / roofline", d / med["roofline"], ratio_per_repeat("dwspipe", "roofline"), f"<= {TARGETS['roofline']:.0f}", d / med["roofline"] <= TARGETS["roofline"]),
+        ("quarter ring / full", med["dwspipe quarter ring"] / d, ratio_per_repeat("dwspipe quarter ring", "dwspipe"), f"<= {TARGETS['quarter']:.2f}", med["dwspipe quarter ring"] / d <= TARGETS["quarter"]),
+        ("quarter quadrant / full", med["dwspipe quarter quadrant"] / d, ratio_per_repeat("dwspipe quarter quadrant", "dwspipe"), f"<= {TARGETS['quarter']:.2f}", med["dwspipe quarter quadrant"] / d <= TARGETS["quarter"]),
+    ]
+    print(f"{'ratio':28s} {'of medians':>11s} {'median of per-repeat':>21s} {'target':>8s}")
+    for name, r1, r2, target, ok in rows:
+        print(f"{name:28s} {r1:11.2f} {r2:21.2f} {target:>8s} {'ok' if ok else 'MISSED'}")
+    print(f"max |g - numpy two-pass|: dwspipe {err_kernel:.2e}, opencv float32 route {err_cv:.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,438 @@
+"""Box-wise Pearson correlation (g_I) kernels.
+
+Arrays in, arrays out; the wrapper :mod:`dwspipe.correlate` validates inputs
+and allocates every output. All kernels stream along whole image rows: for one
+box row (``box`` consecutive image rows) they accumulate per-column partial
+sums over the rows (four rows per sweep, a loop over columns that vectorises
+without reassociating any floating-point sum), then reduce the columns of each
+box. Only the columns of *active* boxes are touched: inactive boxes cost
+nothing.
+
+Work is split across ``nthreads`` threads by interleaving the box rows that
+contain at least one active box (thread ``t`` takes active box rows ``t, t + T,
+...``), so an annulus or a quadrant is balanced between threads. Each thread
+owns its column buffers and writes only the output rows of its own box rows.
+
+Integer frames (uint8, uint16) use raw sums ``S1 = sum I``, ``S2 = sum I^2``
+and ``S12 = sum I*J``, accumulated exactly in int64 (every partial sum is at
+most ``box^2 * 65535^2``, below 2^63 for any box under 46341 px; the wrapper
+checks). int64 was also measured faster than float64 accumulators here:
+the uint16 -> int64 widening and ``vpmuludq`` products avoid int-to-float
+conversions. The centred moments are then finished in exact integer
+arithmetic around the nearest-integer mean ``q = round(S1 / n)``,
+``r = S1 - n q`` (|r| <= n/2)::
+
+    M2  = (S2  - n q^2    - 2 q r          ) - r^2 / n
+    C12 = (S12 - n qa qb  - qa rb - qb ra  ) - ra rb / n
+
+The bracketed terms are exact int64 integers; the last term is one rounded
+float64 quotient whose magnitude is at most ``sqrt(M2a M2b)`` (``|r|/n <= 1/2``
+forces ``M2 >= r^2 / n`` for integer data), so g_I carries an error of a few
+ulp whatever the offset, and a constant box gives ``M2 == 0`` exactly.
+
+Float frames (float32, float64) use a per-box two-pass form: pass 1 gives the
+box mean ``m`` and the box min/max (constant boxes are detected exactly);
+pass 2 gives ``R = sum (I - m)`` and ``Q = sum (I - m)^2``, so that
+``M2 = Q - R^2 / n``; the pair kernel accumulates ``sum (I - ma)(J - mb)`` and
+subtracts ``Ra Rb / n``. Both passes run on the same box row while it sits in
+cache. Any NaN pixel makes its box NaN.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ._jit import jit
+
+__all__ = [
+    "frame_stats_int",
+    "frame_stats_float",
+    "pair_int",
+    "pair_float",
+    "sum_two_frames",
+]
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+@jit
+def _active_rows(active):
+    """Indices of the box rows holding at least one active box."""
+    ny, nx = active.shape
+    rows = np.empty(ny, dtype=np.int64)
+    k = 0
+    for i in range(ny):
+        for j in range(nx):
+            if active[i, j]:
+                rows[k] = i
+                k += 1
+                break
+    return rows[:k]
+
+
+@jit
+def _runs(active_row, box, starts, stops):
+    """Fill pixel-column runs ``[start, stop)`` of consecutive active boxes; return their count."""
+    nx = active_row.shape[0]
+    k = 0
+    j = 0
+    while j < nx:
+        if active_row[j]:
+            j0 = j
+            while j < nx and active_row[j]:
+                j += 1
+            starts[k] = j0 * box
+            stops[k] = j * box
+            k += 1
+        else:
+            j += 1
+    return k
+
+
+@jit
+def _zero(buf, starts, stops, nruns):
+    for u in range(nruns):
+        for c in range(starts[u], stops[u]):
+            buf[c] = 0
+
+
+@jit
+def _box_sums(col, box, j0, j1, out):
+    """``out[j] = sum(col[j*box:(j+1)*box])`` for ``j0 <= j < j1``."""
+    for j in range(j0, j1):
+        v = col[j * box : (j + 1) * box]
+        acc = v[0]
+        for c in range(1, box):
+            acc += v[c]
+        out[j] = acc
+
+
+@jit
+def _sq4(r0, r1, r2, r3, s1, s2):
+    for c in range(s1.shape[0]):
+        v0 = np.int64(r0[c])
+        v1 = np.int64(r1[c])
+        v2 = np.int64(r2[c])
+        v3 = np.int64(r3[c])
+        s1[c] += (v0 + v1) + (v2 + v3)
+        s2[c] += (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
+
+
+@jit
+def _sq1(r0, s1, s2):
+    for c in range(s1.shape[0]):
+        v0 = np.int64(r0[c])
+        s1[c] += v0
+        s2[c] += v0 * v0
+
+
+@jit
+def _dot4(a0, a1, a2, a3, b0, b1, b2, b3, s):
+    for c in range(s.shape[0]):
+        s[c] += (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
+            np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
+        )
+
+
+@jit
+def _dot1(a0, b0, s):
+    for c in range(s.shape[0]):
+        s[c] += np.int64(a0[c]) * np.int64(b0[c])
+
+
+@jit
+def _sum_minmax(r0, s, mn, mx):
+    for c in range(s.shape[0]):
+        v = np.float64(r0[c])
+        s[c] += v
+        mn[c] = min(mn[c], v)
+        mx[c] = max(mx[c], v)
+
+
+@jit
+def _dev2(r0, m, s1, s2):
+    for c in range(s1.shape[0]):
+        d = r0[c] - m[c]
+        s1[c] += d
+        s2[c] += d * d
+
+
+@jit
+def _devdot(a0, b0, ma, mb, s):
+    for c in range(s.shape[0]):
+        s[c] += (a0[c] - ma[c]) * (b0[c] - mb[c])
+
+
+# --------------------------------------------------------------------------- integer frames
+
+
+@jit(parallel=True)
+def frame_stats_int(frame, box, active, nthreads, q, r, m2, isd):
+    """Per-box statistics of an integer frame, only where ``active``.
+
+    Parameters
+    ----------
+    frame : (H, W) uint8 or uint16 array
+    box : box side in pixels
+    active : (ny, nx) bool array of boxes to compute
+    nthreads : number of threads to split the box rows over
+    q : (ny, nx) int64 output, nearest-integer box mean ``round(S1 / n)``
+    r : (ny, nx) int64 output, ``S1 - n q``
+    m2 : (ny, nx) float64 output, ``sum (I - mean)^2`` (exactly 0 for a constant box)
+    isd : (ny, nx) float64 output, ``1 / sqrt(m2)``, NaN where ``m2 == 0``
+
+    Entries of inactive boxes are left untouched.
+    """
+    n = box * box
+    inv_n = 1.0 / n
+    ny, nx = active.shape
+    width = nx * box
+    rows = _active_rows(active)
+    nrows = rows.shape[0]
+    for t in numba.prange(nthreads):
+        c1 = np.zeros(width, dtype=np.int64)
+        c2 = np.zeros(width, dtype=np.int64)
+        b1 = np.zeros(nx, dtype=np.int64)
+        b2 = np.zeros(nx, dtype=np.int64)
+        starts = np.empty(nx, dtype=np.int64)
+        stops = np.empty(nx, dtype=np.int64)
+        for k in range(t, nrows, nthreads):
+            i = rows[k]
+            nruns = _runs(active[i], box, starts, stops)
+            _zero(c1, starts, stops, nruns)
+            _zero(c2, starts, stops, nruns)
+            y = i * box
+            yend = y + box
+            while y + 4 <= yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _sq4(frame[y, p:e], frame[y + 1, p:e], frame[y + 2, p:e], frame[y + 3, p:e], c1[p:e], c2[p:e])
+                y += 4
+            while y < yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _sq1(frame[y, p:e], c1[p:e], c2[p:e])
+                y += 1
+            for u in range(nruns):
+                j0, j1 = starts[u] // box, stops[u] // box
+                _box_sums(c1, box, j0, j1, b1)
+                _box_sums(c2, box, j0, j1, b2)
+                _finish_stats_int(
+                    b1[j0:j1], b2[j0:j1], n, inv_n, q[i, j0:j1], r[i, j0:j1], m2[i, j0:j1], isd[i, j0:j1]
+                )
+
+
+@jit
+def _finish_stats_int(S1, S2, n, inv_n, q, r, m2, isd):
+    """Exact centred second moment around the nearest-integer mean (vectorisable)."""
+    for j in range(S1.shape[0]):
+        # any integer within 1/2 (+ rounding) of the mean is fine: the rest is exact
+        qq = np.int64(S1[j] * inv_n + 0.5)
+        rr = S1[j] - n * qq
+        v = np.float64(S2[j] - n * qq * qq - 2 * qq * rr) - np.float64(rr * rr) * inv_n
+        q[j] = qq
+        r[j] = rr
+        m2[j] = v
+        isd[j] = 1.0 / np.sqrt(v) if v > 0.0 else np.nan
+
+
+@jit(parallel=True)
+def pair_int(a, b, box, active, nthreads, qa, ra, isa, qb, rb, isb, g):
+    """g_I of two integer frames from their :func:`frame_stats_int` statistics.
+
+    Writes ``g[i, j]`` for every active box (NaN where either variance is
+    zero); entries of inactive boxes are left untouched.
+    """
+    n = box * box
+    inv_n = 1.0 / n
+    ny, nx = active.shape
+    width = nx * box
+    rows = _active_rows(active)
+    nrows = rows.shape[0]
+    for t in numba.prange(nthreads):
+        s = np.zeros(width, dtype=np.int64)
+        bs = np.zeros(nx, dtype=np.int64)
+        starts = np.empty(nx, dtype=np.int64)
+        stops = np.empty(nx, dtype=np.int64)
+        for k in range(t, nrows, nthreads):
+            i = rows[k]
+            nruns = _runs(active[i], box, starts, stops)
+            _zero(s, starts, stops, nruns)
+            y = i * box
+            yend = y + box
+            while y + 4 <= yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _dot4(
+                        a[y, p:e], a[y + 1, p:e], a[y + 2, p:e], a[y + 3, p:e],
+                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e], s[p:e],
+                    )
+                y += 4
+            while y < yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _dot1(a[y, p:e], b[y, p:e], s[p:e])
+                y += 1
+            for u in range(nruns):
+                j0, j1 = starts[u] // box, stops[u] // box
+                _box_sums(s, box, j0, j1, bs)
+                _finish_pair_int(
+                    bs[j0:j1], n, inv_n, qa[i, j0:j1], ra[i, j0:j1], isa[i, j0:j1],
+                    qb[i, j0:j1], rb[i, j0:j1], isb[i, j0:j1], g[i, j0:j1],
+                )
+
+
+@jit
+def _finish_pair_int(S12, n, inv_n, qa, ra, isa, qb, rb, isb, g):
+    """Exact centred cross moment, scaled by both inverse deviations (vectorisable)."""
+    for j in range(S12.shape[0]):
+        x, p = qa[j], ra[j]
+        z, w = qb[j], rb[j]
+        cov = np.float64(S12[j] - n * x * z - x * w - z * p) - np.float64(p * w) * inv_n
+        g[j] = cov * isa[j] * isb[j]
+
+
+# --------------------------------------------------------------------------- float frames
+
+
+@jit(parallel=True)
+def frame_stats_float(frame, box, active, nthreads, mean, resid, m2, isd):
+    """Per-box two-pass statistics of a float frame, only where ``active``.
+
+    Outputs (ny, nx) float64: ``mean`` (the shift), ``resid = sum (I - mean)``,
+    ``m2 = sum (I - mean)^2 - resid^2 / n`` (exactly 0 for a constant box, NaN
+    for a box holding a NaN) and ``isd = 1 / sqrt(m2)`` (NaN unless m2 > 0).
+    Entries of inactive boxes are left untouched.
+    """
+    n = box * box
+    inv_n = 1.0 / n
+    ny, nx = active.shape
+    width = nx * box
+    rows = _active_rows(active)
+    nrows = rows.shape[0]
+    for t in numba.prange(nthreads):
+        s1 = np.zeros(width, dtype=np.float64)
+        s2 = np.zeros(width, dtype=np.float64)
+        mn = np.zeros(width, dtype=np.float64)
+        mx = np.zeros(width, dtype=np.float64)
+        m = np.zeros(width, dtype=np.float64)
+        starts = np.empty(nx, dtype=np.int64)
+        stops = np.empty(nx, dtype=np.int64)
+        for k in range(t, nrows, nthreads):
+            i = rows[k]
+            nruns = _runs(active[i], box, starts, stops)
+            _zero(s1, starts, stops, nruns)
+            y0 = i * box
+            for u in range(nruns):
+                for c in range(starts[u], stops[u]):
+                    mn[c] = np.inf
+                    mx[c] = -np.inf
+            # pass 1: box means and min/max (constant boxes get their exact value)
+            for y in range(y0, y0 + box):
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _sum_minmax(frame[y, p:e], s1[p:e], mn[p:e], mx[p:e])
+            for u in range(nruns):
+                for j in range(starts[u] // box, stops[u] // box):
+                    a1 = 0.0
+                    lo = np.inf
+                    hi = -np.inf
+                    nan = False
+                    for c in range(j * box, (j + 1) * box):
+                        a1 += s1[c]
+                        lo = min(lo, mn[c])
+                        hi = max(hi, mx[c])
+                        nan = nan or (s1[c] != s1[c])
+                    mu = a1 * inv_n
+                    if nan:
+                        mu = np.nan
+                    elif lo == hi:
+                        mu = lo  # constant box: the mean is exact, deviations are 0
+                    mean[i, j] = mu
+                    for c in range(j * box, (j + 1) * box):
+                        m[c] = mu
+            # pass 2 on the same (cached) rows: deviations from the box mean
+            _zero(s1, starts, stops, nruns)
+            _zero(s2, starts, stops, nruns)
+            for y in range(y0, y0 + box):
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _dev2(frame[y, p:e], m[p:e], s1[p:e], s2[p:e])
+            for u in range(nruns):
+                for j in range(starts[u] // box, stops[u] // box):
+                    a1 = 0.0
+                    a2 = 0.0
+                    for c in range(j * box, (j + 1) * box):
+                        a1 += s1[c]
+                        a2 += s2[c]
+                    v = a2 - a1 * a1 * inv_n
+                    resid[i, j] = a1
+                    m2[i, j] = v
+                    isd[i, j] = 1.0 / np.sqrt(v) if v > 0.0 else np.nan
+
+
+@jit(parallel=True)
+def pair_float(a, b, box, active, nthreads, mean_a, resid_a, isa, mean_b, resid_b, isb, g):
+    """g_I of two float frames from their :func:`frame_stats_float` statistics.
+
+    Writes ``g[i, j]`` for every active box (NaN where either variance is not
+    positive or a pixel is NaN); entries of inactive boxes are left untouched.
+    """
+    n = box * box
+    inv_n = 1.0 / n
+    ny, nx = active.shape
+    width = nx * box
+    rows = _active_rows(active)
+    nrows = rows.shape[0]
+    for t in numba.prange(nthreads):
+        s = np.zeros(width, dtype=np.float64)
+        ma = np.zeros(width, dtype=np.float64)
+        mb = np.zeros(width, dtype=np.float64)
+        starts = np.empty(nx, dtype=np.int64)
+        stops = np.empty(nx, dtype=np.int64)
+        for k in range(t, nrows, nthreads):
+            i = rows[k]
+            nruns = _runs(active[i], box, starts, stops)
+            _zero(s, starts, stops, nruns)
+            for u in range(nruns):
+                for j in range(starts[u] // box, stops[u] // box):
+                    xa = mean_a[i, j]
+                    xb = mean_b[i, j]
+                    for c in range(j * box, (j + 1) * box):
+                        ma[c] = xa
+                        mb[c] = xb
+            for y in range(i * box, (i + 1) * box):
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _devdot(a[y, p:e], b[y, p:e], ma[p:e], mb[p:e], s[p:e])
+            for u in range(nruns):
+                for j in range(starts[u] // box, stops[u] // box):
+                    a12 = 0.0
+                    for c in range(j * box, (j + 1) * box):
+                        a12 += s[c]
+                    cov = a12 - resid_a[i, j] * resid_b[i, j] * inv_n
+                    g[i, j] = cov * isa[i, j] * isb[i, j]
+
+
+# --------------------------------------------------------------------------- roofline
+
+
+@jit
+def _row_sum2(ra, rb):
+    s = np.uint32(0)
+    for c in range(ra.shape[0]):
+        s += np.uint32(ra[c]) + np.uint32(rb[c])
+    return s
+
+
+@jit(parallel=True)
+def sum_two_frames(a, b, out):
+    """Memory roofline: one parallel pass that only sums both frames, row by row.
+
+    ``out`` is a (H,) uint32 array receiving each row's (wrapping) sum. Used by
+    the benchmark as the lower bound on any kernel that must read both frames.
+    """
+    for y in numba.prange(a.shape[0]):
+        out[y] = _row_sum2(a[y], b[y])

@@ -110,36 +110,63 @@ def _box_sums(col, box, j0, j1, out):
 
 
 @jit
-def _sq4(r0, r1, r2, r3, s1, s2):
-    for c in range(s1.shape[0]):
-        v0 = np.int64(r0[c])
-        v1 = np.int64(r1[c])
-        v2 = np.int64(r2[c])
-        v3 = np.int64(r3[c])
-        s1[c] += (v0 + v1) + (v2 + v3)
-        s2[c] += (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
+def _sq4(r0, r1, r2, r3, s1, s2, init):
+    """Column sums of I and I^2 over four rows (exact int64); ``init`` overwrites."""
+    if init:
+        for c in range(s1.shape[0]):
+            v0 = np.int64(r0[c])
+            v1 = np.int64(r1[c])
+            v2 = np.int64(r2[c])
+            v3 = np.int64(r3[c])
+            s1[c] = (v0 + v1) + (v2 + v3)
+            s2[c] = (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
+    else:
+        for c in range(s1.shape[0]):
+            v0 = np.int64(r0[c])
+            v1 = np.int64(r1[c])
+            v2 = np.int64(r2[c])
+            v3 = np.int64(r3[c])
+            s1[c] += (v0 + v1) + (v2 + v3)
+            s2[c] += (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
 
 
 @jit
-def _sq1(r0, s1, s2):
-    for c in range(s1.shape[0]):
-        v0 = np.int64(r0[c])
-        s1[c] += v0
-        s2[c] += v0 * v0
+def _sq1(r0, s1, s2, init):
+    if init:
+        for c in range(s1.shape[0]):
+            v0 = np.int64(r0[c])
+            s1[c] = v0
+            s2[c] = v0 * v0
+    else:
+        for c in range(s1.shape[0]):
+            v0 = np.int64(r0[c])
+            s1[c] += v0
+            s2[c] += v0 * v0
 
 
 @jit
-def _dot4(a0, a1, a2, a3, b0, b1, b2, b3, s):
-    for c in range(s.shape[0]):
-        s[c] += (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
-            np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
-        )
+def _dot4(a0, a1, a2, a3, b0, b1, b2, b3, s, init):
+    """Column sums of I*J over four rows (exact int64); ``init`` overwrites."""
+    if init:
+        for c in range(s.shape[0]):
+            s[c] = (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
+                np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
+            )
+    else:
+        for c in range(s.shape[0]):
+            s[c] += (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
+                np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
+            )
 
 
 @jit
-def _dot1(a0, b0, s):
-    for c in range(s.shape[0]):
-        s[c] += np.int64(a0[c]) * np.int64(b0[c])
+def _dot1(a0, b0, s, init):
+    if init:
+        for c in range(s.shape[0]):
+            s[c] = np.int64(a0[c]) * np.int64(b0[c])
+    else:
+        for c in range(s.shape[0]):
+            s[c] += np.int64(a0[c]) * np.int64(b0[c])
 
 
 @jit
@@ -201,19 +228,20 @@ def frame_stats_int(frame, box, active, nthreads, q, r, m2, isd):
         for k in range(t, nrows, nthreads):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
-            _zero(c1, starts, stops, nruns)
-            _zero(c2, starts, stops, nruns)
             y = i * box
             yend = y + box
+            init = True
             while y + 4 <= yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _sq4(frame[y, p:e], frame[y + 1, p:e], frame[y + 2, p:e], frame[y + 3, p:e], c1[p:e], c2[p:e])
+                    _sq4(frame[y, p:e], frame[y + 1, p:e], frame[y + 2, p:e], frame[y + 3, p:e], c1[p:e], c2[p:e], init)
+                init = False
                 y += 4
             while y < yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _sq1(frame[y, p:e], c1[p:e], c2[p:e])
+                    _sq1(frame[y, p:e], c1[p:e], c2[p:e], init)
+                init = False
                 y += 1
             for u in range(nruns):
                 j0, j1 = starts[u] // box, stops[u] // box
@@ -259,21 +287,23 @@ def pair_int(a, b, box, active, nthreads, qa, ra, isa, qb, rb, isb, g):
         for k in range(t, nrows, nthreads):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
-            _zero(s, starts, stops, nruns)
             y = i * box
             yend = y + box
+            init = True
             while y + 4 <= yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
                     _dot4(
                         a[y, p:e], a[y + 1, p:e], a[y + 2, p:e], a[y + 3, p:e],
-                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e], s[p:e],
+                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e], s[p:e], init,
                     )
+                init = False
                 y += 4
             while y < yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _dot1(a[y, p:e], b[y, p:e], s[p:e])
+                    _dot1(a[y, p:e], b[y, p:e], s[p:e], init)
+                init = False
                 y += 1
             for u in range(nruns):
                 j0, j1 = starts[u] // box, stops[u] // box

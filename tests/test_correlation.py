@@ -265,17 +265,28 @@ def test_kernels_release_the_gil():
         assert k.targetoptions["nogil"] and k.targetoptions["parallel"]
 
 
-def test_pair_correlation_runs_beside_a_thread(rng):
-    """A reader thread keeps running while kernels compute (smoke test: results unchanged)."""
+def test_kernels_run_beside_a_reader_thread(rng):
+    """A reader thread doing NumPy work while kernels compute (smoke test: results unchanged)."""
     a, b = pair_of(rng, (256, 256), np.uint16)
-    ref = correlation_map(a, b, box=16)
-    out = []
-    t = threading.Thread(target=lambda: out.append(correlation_map(b, a, box=16)))
+    ref = naive.correlation_map(a, b, 16)
+    big = rng.random((512, 512))
+    stop = threading.Event()
+    done = []
+
+    def reader():
+        while not stop.is_set():
+            done.append(float(np.copy(big).sum()))
+
+    t = threading.Thread(target=reader)
     t.start()
-    g = correlation_map(a, b, box=16)
-    t.join()
-    np.testing.assert_array_equal(g, ref)
-    np.testing.assert_allclose(out[0], ref, rtol=0, atol=TOL)
+    try:
+        maps = [correlation_map(a, b, box=16) for _ in range(5)]
+    finally:
+        stop.set()
+        t.join()
+    for g in maps:
+        assert_matches(g, ref)
+    assert done
 
 
 # --------------------------------------------------------------------------- dtype rule and layout

@@ -93,6 +93,7 @@ __all__ = [
     "expected_count",
     "rate_from_provenance",
     "write_scene_toml",
+    "seed_streams",
 ]
 
 #: FWHM of the intensity autocovariance |2 J1(v)/v|^2 is 0.5145 / rho pixels
@@ -417,7 +418,7 @@ def sample_spots(
     spot_radius_boxes: tuple[float, float] = (1.5, 3.0),
     gap_px: float | None = None,
     rate_max: float | None = None,
-    reject_overlaps: bool = True,
+    overlap: str = "reject",
 ) -> tuple[Any, dict[str, Any]]:
     """Draw hot spots as an inhomogeneous Poisson process by thinning.
 
@@ -442,8 +443,14 @@ def sample_spots(
         Upper bound of the rate over the region and run; by default the
         maximum on a fine (r, t) grid times 1.1. If a candidate exceeds the
         bound an :class:`InputError` asks for an explicit one.
-    reject_overlaps : bool
-        Reject spots too close to an earlier one of the same pair.
+    overlap : ``"reject"``, ``"defer"`` or ``"allow"``
+        What to do with a spot closer to an earlier one of the same pair than
+        their radii plus ``gap_px``: ``"reject"`` drops it (the rate is then
+        that of *resolved* spots); ``"defer"`` moves it to the next pair where
+        it fits (first come, first served; positions and counts are kept, its
+        ``t_s`` is delayed by whole intervals; spots still pending after the
+        last pair are dropped and counted); ``"allow"`` keeps overlaps (for
+        testing the sampler: the truth is then ambiguous).
 
     Returns
     -------
@@ -453,7 +460,8 @@ def sample_spots(
     stats : dict
         ``rate_max``, ``n_candidates`` (homogeneous draws over the bounding
         rectangle), ``n_in_region``, ``n_thinned`` (kept by thinning),
-        ``n_rejected_overlap``, ``n_spots``, ``region_area`` and its unit.
+        ``n_rejected_overlap``, ``n_deferred``, ``max_delay_pairs``,
+        ``n_dropped_at_end``, ``n_spots``, ``region_area`` and its unit.
     """
     import pandas as pd
 
@@ -466,6 +474,8 @@ def sample_spots(
     gap = 2.0 * box if gap_px is None else float(gap_px)
     if not (math.isfinite(gap) and gap >= 0):
         raise InputError(f"gap_px must be >= 0, got {gap_px!r}")
+    if overlap not in ("reject", "defer", "allow"):
+        raise InputError(f"overlap must be 'reject', 'defer' or 'allow', got {overlap!r}")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
     t_total = (n_frames - 1) * dt
     stats: dict[str, Any] = {
@@ -477,6 +487,9 @@ def sample_spots(
         "n_in_region": 0,
         "n_thinned": 0,
         "n_rejected_overlap": 0,
+        "n_deferred": 0,
+        "max_delay_pairs": 0,
+        "n_dropped_at_end": 0,
         "n_spots": 0,
         "rate_max": 0.0,
     }
@@ -514,21 +527,11 @@ def sample_spots(
     order = np.argsort(t, kind="stable")
     t, x, y, rad, r_mm = t[order], x[order], y[order], rad[order], r_mm[order]
     frame = np.clip(np.ceil(t / dt).astype(np.int64), 1, n_frames - 1)
-    accepted = np.ones(t.shape, dtype=bool)
-    if reject_overlaps and t.size:
-        starts = np.flatnonzero(np.r_[True, frame[1:] != frame[:-1]])
-        ends = np.r_[starts[1:], t.size]
-        for s, e in zip(starts, ends):
-            kept: list[int] = []
-            for idx in range(s, e):
-                if kept:
-                    kk = np.asarray(kept)
-                    d = np.hypot(x[kk] - x[idx], y[kk] - y[idx])
-                    if np.any(d < rad[kk] + rad[idx] + gap):
-                        accepted[idx] = False
-                        continue
-                kept.append(idx)
-    stats["n_rejected_overlap"] = int((~accepted).sum())
+    accepted, frame, n_deferred, max_delay = _resolve_overlaps(frame, x, y, rad, gap, overlap, n_frames)
+    stats["n_rejected_overlap"] = int((~accepted).sum()) if overlap == "reject" else 0
+    stats["n_dropped_at_end"] = int((~accepted).sum()) if overlap == "defer" else 0
+    stats["n_deferred"] = n_deferred
+    stats["max_delay_pairs"] = max_delay
     stats["n_spots"] = int(accepted.sum())
     df = pd.DataFrame({
         "frame": frame[accepted],
@@ -539,7 +542,42 @@ def sample_spots(
         "t_event_s": t[accepted],
         "r_mm": r_mm[accepted],
     })
+    df = df.sort_values("frame", kind="stable").reset_index(drop=True)  # deferred spots move later
     return conform(df, columns), stats
+
+
+def _resolve_overlaps(frame, x, y, rad, gap, overlap, n_frames):
+    """Apply the overlap policy to time-sorted spots; return (kept, frame, n_deferred, max_delay)."""
+    accepted = np.ones(frame.shape, dtype=bool)
+    frame = frame.copy()
+    if overlap == "allow" or frame.size == 0:
+        return accepted, frame, 0, 0
+    drawn = frame.copy()
+    by_pair: dict[int, list[int]] = {}
+    for idx, f in enumerate(frame):
+        by_pair.setdefault(int(f), []).append(idx)
+    pending: list[int] = []
+    n_deferred = 0
+    for k in range(1, n_frames):
+        kept: list[int] = []
+        later: list[int] = []
+        for idx in pending + by_pair.get(k, []):
+            if kept:
+                kk = np.asarray(kept)
+                if np.any(np.hypot(x[kk] - x[idx], y[kk] - y[idx]) < rad[kk] + rad[idx] + gap):
+                    if overlap == "reject":
+                        accepted[idx] = False
+                    else:
+                        later.append(idx)
+                    continue
+            kept.append(idx)
+            frame[idx] = k
+        n_deferred += sum(1 for idx in later if drawn[idx] == k)
+        pending = later
+    for idx in pending:  # still waiting after the last pair
+        accepted[idx] = False
+    delay = frame[accepted] - drawn[accepted]
+    return accepted, frame, n_deferred, int(delay.max()) if delay.size else 0
 
 
 def _rate_bound(rate, region: AnalysedRegion, t_total: float) -> float:
@@ -755,6 +793,7 @@ def synthesize(
     rate_max: float | None = None,
     spot_radius_boxes: tuple[float, float] = (1.5, 3.0),
     gap_px: float | None = None,
+    overlap: str = "reject",
     mask: np.ndarray | str | Path | None = None,
     params: SpeckleParams | None = None,
     bit_depth: int | None = None,
@@ -794,6 +833,9 @@ def synthesize(
         Disk radii, uniform in this range, in boxes.
     gap_px : float or None
         Minimum free distance between disks of one pair (default 2 boxes).
+    overlap : ``"reject"`` or ``"defer"``
+        Policy for a spot too close to an earlier one of its pair (see
+        :func:`sample_spots`).
     mask : array, path, ``"half"`` or None
         Analysed pixels are nonzero; ``"half"`` analyses the left half of the
         image (columns < W // 2). Overrides the scene's mask. Written as
@@ -862,10 +904,10 @@ def synthesize(
     out_dir = Path(out_dir)
     _check_out_dir(out_dir, overwrite)
     dt = sc.camera.frame_interval_s
-    ss = np.random.SeedSequence(seed)
-    s_frames, s_spots = ss.spawn(2)
+    s_frames, s_spots = seed_streams(seed)
     truth, stats = sample_spots(region, rate_fn, n_frames=n_frames, frame_interval_s=dt, seed=s_spots,
-                                spot_radius_boxes=spot_radius_boxes, gap_px=gap_px, rate_max=rate_max)
+                                spot_radius_boxes=spot_radius_boxes, gap_px=gap_px, rate_max=rate_max,
+                                overlap=overlap)
 
     # ---- write into a temporary folder, rename when complete
     parent = out_dir.parent
@@ -892,6 +934,7 @@ def synthesize(
             params=asdict(p),
             spot_radius_boxes=list(spot_radius_boxes),
             gap_px=2.0 * region.box_px if gap_px is None else float(gap_px),
+            overlap=overlap,
             fmt=fmt,
             stack=bool(stack),
             rate=rate_record,
@@ -912,6 +955,15 @@ def synthesize(
         truth=truth,
         stats=stats,
     )
+
+
+def seed_streams(seed: int) -> tuple[np.random.SeedSequence, np.random.SeedSequence]:
+    """The two independent streams :func:`synthesize` derives from ``seed``: (frames, spots).
+
+    ``speckle_frames(shape, n, truth, seed=frames)`` and ``sample_spots(...,
+    seed=spots)`` with them reproduce a synthesized sequence in memory.
+    """
+    return tuple(np.random.SeedSequence(_check_seed(seed)).spawn(2))
 
 
 def _tabulate(rate_fn, region: AnalysedRegion, n_frames: int, dt: float) -> dict[str, Any]:

@@ -204,7 +204,7 @@ def test_sampler_follows_radial_profile(radial, base):
     scene = _quadrant_scene()
     region = AnalysedRegion.from_scene((512, 512), scene)
     rate = RateProfile.parse(base, radial, "constant", r0_mm=12.7)
-    truth, stats = sample_spots(region, rate, n_frames=401, frame_interval_s=10.0, seed=1, reject_overlaps=False)
+    truth, stats = sample_spots(region, rate, n_frames=401, frame_interval_s=10.0, seed=1, overlap="allow")
     assert stats["n_spots"] == len(truth) == stats["n_thinned"]
     edges = np.arange(12.7, 50.0 + 5.0, 5.0)
     edges[-1] = 50.0 + 1e-9
@@ -224,7 +224,7 @@ def test_sampler_follows_radial_profile(radial, base):
 def test_sampler_follows_temporal_profile(temporal):
     region = AnalysedRegion.from_scene((256, 256), _quadrant_scene(r_outer_mm=30.0))
     rate = RateProfile.parse(1e-2, "uniform", temporal)
-    truth, _ = sample_spots(region, rate, n_frames=401, frame_interval_s=10.0, seed=2, reject_overlaps=False)
+    truth, _ = sample_spots(region, rate, n_frames=401, frame_interval_s=10.0, seed=2, overlap="allow")
     edges = np.linspace(0, 4000, 9)
     counts = np.histogram(truth["t_event_s"], bins=edges)[0]
     exp = [expected_count(rate, region, t_start_s=a, t_end_s=b) for a, b in zip(edges[:-1], edges[1:])]
@@ -245,7 +245,7 @@ def test_sampler_respects_the_mask_and_the_density_normalisation():
     rate = RateProfile.parse(2e-3, "uniform", "constant")
     densities = []
     for region in (full, half):
-        truth, st_ = sample_spots(region, rate, n_frames=301, frame_interval_s=10.0, seed=3, reject_overlaps=False)
+        truth, st_ = sample_spots(region, rate, n_frames=301, frame_interval_s=10.0, seed=3, overlap="allow")
         assert region.contains(truth["x_px"], truth["y_px"]).all()
         assert st_["region_area"] == pytest.approx(region.area)
         n = len(truth)
@@ -264,7 +264,7 @@ def test_callable_rate_gives_the_same_process_as_the_builtin():
 
     np.testing.assert_allclose(fn(np.array([13.0, 40.0]), np.array([0.0, 700.0])),
                                builtin(np.array([13.0, 40.0]), np.array([0.0, 700.0])))
-    truth, stats = sample_spots(region, fn, n_frames=301, frame_interval_s=10.0, seed=4, reject_overlaps=False)
+    truth, stats = sample_spots(region, fn, n_frames=301, frame_interval_s=10.0, seed=4, overlap="allow")
     total = expected_count(builtin, region, t_start_s=0, t_end_s=3000)
     assert abs(len(truth) - total) < 3.5 * math.sqrt(total)
     inner = (truth["r_mm"] < 20).sum()
@@ -287,6 +287,35 @@ def test_overlap_rejection_keeps_spots_of_one_pair_apart():
         np.fill_diagonal(d, np.inf)
         assert (d >= need).all()
     assert truth["radius_px"].between(1.5 * 16, 3.0 * 16).all()
+
+
+def test_deferral_keeps_every_spot_and_the_radial_profile():
+    region = AnalysedRegion.from_scene((512, 512), _quadrant_scene())
+    rate = RateProfile.parse(1e-3, "r^-2", "constant", r0_mm=12.7)
+    kw = dict(n_frames=401, frame_interval_s=10.0, seed=6)
+    allowed, _ = sample_spots(region, rate, overlap="allow", **kw)
+    rejected, st_r = sample_spots(region, rate, overlap="reject", **kw)
+    deferred, st_d = sample_spots(region, rate, overlap="defer", **kw)
+    assert st_d["n_deferred"] > 0.1 * len(allowed)  # crowded enough to matter
+    assert st_d["n_spots"] + st_d["n_dropped_at_end"] == len(allowed)
+    assert st_d["n_dropped_at_end"] < 0.01 * len(allowed)
+    # the same drawn spots; deferral only delays them, by whole intervals
+    merged = deferred.merge(allowed, on=["x_px", "y_px", "radius_px", "t_event_s"], suffixes=("", "_drawn"))
+    assert len(merged) == len(deferred)
+    assert (merged["frame"] >= merged["frame_drawn"]).all()
+    assert (merged["t_s"] >= merged["t_event_s"]).all()
+    assert deferred["frame"].is_monotonic_increasing
+    for df in (rejected, deferred):
+        for _, grp in df.groupby("frame"):
+            x, y, r = grp["x_px"].to_numpy(), grp["y_px"].to_numpy(), grp["radius_px"].to_numpy()
+            d = np.hypot(x[:, None] - x[None, :], y[:, None] - y[None, :])
+            np.fill_diagonal(d, np.inf)
+            assert (d >= r[:, None] + r[None, :] + 32).all()
+    # rejection thins the crowded inner annulus; deferral keeps the profile
+    inner = lambda df: int((df["r_mm"] < 17.7).sum())  # noqa: E731
+    exp_inner = expected_count(rate, region, t_start_s=0, t_end_s=4000, r_max_mm=17.7)
+    assert abs(inner(deferred) - exp_inner) < 3.5 * math.sqrt(exp_inner)
+    assert inner(rejected) < exp_inner - 5 * math.sqrt(exp_inner)
 
 
 @settings(max_examples=25, deadline=None)
@@ -320,7 +349,7 @@ def test_sampler_rejects_a_too_small_rate_max():
 def test_pixels_only_rate_is_per_px2():
     region = AnalysedRegion.from_scene((128, 128), None)
     assert not region.has_geometry and region.area == 128 * 128
-    truth, _ = sample_spots(region, 1e-5, n_frames=201, frame_interval_s=10.0, seed=9, reject_overlaps=False)
+    truth, _ = sample_spots(region, 1e-5, n_frames=201, frame_interval_s=10.0, seed=9, overlap="allow")
     exp = 1e-5 * 128 * 128 * 2000
     assert abs(len(truth) - exp) < 3.5 * math.sqrt(exp)
     assert truth["r_mm"].isna().all()
@@ -472,6 +501,7 @@ def test_overwrite_replaces_and_refusal_leaves_it_alone(tmp_path):
         (dict(mask=np.ones((10, 10))), "mask"),
         (dict(mask=np.zeros((64, 64))), "mask"),
         (dict(spot_radius_boxes=(2.0, 1.0)), "spot_radius_boxes"),
+        (dict(overlap="merge"), "overlap"),
         (dict(params=SpeckleParams(speckle_px=1.0)), "speckle_px"),
         (dict(params=SpeckleParams(background_gI=1.0)), "background_gI"),
         (dict(params=SpeckleParams(mean_level=1.5)), "mean_level"),

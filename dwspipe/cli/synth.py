@@ -31,6 +31,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     rate.add_argument("--rate-max", type=float, help="thinning bound (default: 1.1 x the maximum on a grid)")
     rate.add_argument("--spot-radius-boxes", type=float, nargs=2, default=(1.5, 3.0), metavar=("MIN", "MAX"),
                       help="disk radii, uniform in this range, boxes (default 1.5 3)")
+    rate.add_argument("--overlap", choices=("reject", "defer"), default="reject",
+                      help="a spot too close to an earlier one of its pair is rejected (default) or deferred "
+                           "to the next pair where it fits")
     rate.add_argument("--gap-px", type=float, help="minimum free distance between disks of one pair (default 2 boxes)")
     opt = p.add_argument_group("speckle and camera")
     opt.add_argument("--speckle-px", type=float, default=2.2, help="speckle grain (FWHM), pixels (default 2.2)")
@@ -97,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
         rate_max=args.rate_max,
         spot_radius_boxes=tuple(args.spot_radius_boxes),
         gap_px=args.gap_px,
+        overlap=args.overlap,
         mask=mask,
         params=params,
         fmt="png" if args.png else "tif",
@@ -106,8 +110,7 @@ def run(args: argparse.Namespace) -> int:
         **overrides,
     )
     st = res.stats
-    print(
-        f"dwspipe synth: wrote {args.frames} frames, {st['n_spots']} hot spots "
-        f"({st['n_rejected_overlap']} rejected as overlapping) to {res.out_dir}"
-    )
+    note = (f"{st['n_rejected_overlap']} rejected as overlapping" if args.overlap == "reject"
+            else f"{st['n_deferred']} deferred, {st['n_dropped_at_end']} dropped at the end")
+    print(f"dwspipe synth: wrote {args.frames} frames, {st['n_spots']} hot spots ({note}) to {res.out_dir}")
     return 0

@@ -391,7 +391,9 @@ def _evaluate_rate(rate, r_mm, t_s) -> np.ndarray:
         except InputError:
             raise
         except Exception as exc:  # a user callable: report, do not crash obscurely
-            raise InputError(f"rate: the rate callable failed on arrays r_mm, t_s ({type(exc).__name__}: {exc})") from None
+            raise InputError(
+                f"rate: the rate callable failed on arrays r_mm, t_s ({type(exc).__name__}: {exc})"
+            ) from None
     else:
         lam = np.asarray(float(rate), dtype=np.float64)
     try:
@@ -519,7 +521,8 @@ def sample_spots(
     lam = _evaluate_rate(rate, r_mm if region.has_geometry else np.full(x.shape, np.nan), t)
     if lam.size and lam.max() > lam_max * (1 + 1e-12):
         raise InputError(
-            f"rate_max: the rate reaches {lam.max():.6g} but the thinning bound is {lam_max:.6g}; pass a larger rate_max"
+            f"rate_max: the rate reaches {lam.max():.6g} but the thinning bound is {lam_max:.6g}; "
+            "pass a larger rate_max"
         )
     keep = u * lam_max < lam
     t, x, y, rad, r_mm = t[keep], x[keep], y[keep], rad[keep], r_mm[keep]
@@ -1037,7 +1040,7 @@ def _replace_dir(tmp: Path, out_dir: Path) -> None:
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
     with contextlib.suppress(OSError):
-        os.chmod(out_dir, 0o755 & ~_umask())
+        os.chmod(out_dir, 0o777 & ~_umask())  # mkdtemp made it 0o700
 
 
 def _umask() -> int:

@@ -14,7 +14,14 @@ import tifffile
 from dwspipe.geometry import analysed_boxes
 from dwspipe.io import read_parquet, read_provenance
 from dwspipe.scene import find_scene, load_scene
-from dwspipe.synth import AnalysedRegion, SpeckleParams, rate_from_provenance, sample_spots, seed_streams, speckle_frames
+from dwspipe.synth import (
+    AnalysedRegion,
+    SpeckleParams,
+    rate_from_provenance,
+    sample_spots,
+    seed_streams,
+    speckle_frames,
+)
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_data"
 FRAMES = SAMPLE / "frames"

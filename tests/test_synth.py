@@ -599,3 +599,23 @@ def test_cli_refuses_a_non_empty_out_dir(tmp_path, cli, capsys):
     assert (out / "keep.txt").read_text() == "x"
     assert cli(["synth", str(out), "--frames", "2", "--shape", "32", "32", "--seed", "1", "--overwrite"]) == 0
     assert not (out / "keep.txt").exists()
+
+
+def test_scene_toml_round_trips_every_section(tmp_path):
+    from dwspipe.synth import write_scene_toml
+
+    src = tmp_path / "in.toml"
+    src.write_text(
+        "[camera]\npixel_size_um = 23.0\nframe_interval_s = 10.0\n"
+        "[cell]\ncenter_px = [-3.5, 700.0]\nr_inner_mm = 12.7\nr_outer_mm = 50.0\n"
+        "[analysis]\nbox_px = 8\nthreshold = 0.4\nmin_boxes = 2\nconnectivity = 4\n"
+        "[density]\nannulus_mm = 2.5\nwindow_s = 1000.0\n"
+        "[protocol]\nsigma0_pa = 1000.0\ndelta_pa = 10.0\nf_sigma_hz = 0.1\nwaveform = \"triangular\"\n"
+        "modulation_start_s = 1500.0\n"
+        "[model]\na = 1.0\nsigma_d_pa = 1250.0\nf0 = 1.0\ntime_scale_s = 100.0\n"
+    )
+    sc = load_scene(src)
+    out = write_scene_toml(tmp_path / "out.toml", sc)
+    again = load_scene(out)
+    for sec in ("camera", "cell", "analysis", "density", "protocol", "model", "mechanics"):
+        assert getattr(again, sec) == getattr(sc, sec), sec

@@ -6,7 +6,7 @@ the injected C (and against the effective C after the generator's overlap
 rejection), chi2/dof, and the wrong-model p-values. Summary: mean and spread
 of the pulls, the fraction of runs within 3 standard errors, mean chi2/dof.
 
-    python benchmarks/compare_roundtrip.py [N_SEEDS]
+    python benchmarks/compare_roundtrip.py [--seeds N] [--overlap defer|reject] [SCENE ...]
 """
 
 from __future__ import annotations
@@ -30,11 +30,11 @@ from dwspipe.pipeline import boxes_table, prepare, process  # noqa: E402
 from dwspipe.synth_model import synthesize_model  # noqa: E402
 
 
-def one(kind: str, seed: int, folder: Path) -> dict:
+def one(kind: str, seed: int, folder: Path, overlap: str = "defer") -> dict:
     sc = make_scene(kind)
     C = CONSTANT[kind]
     syn = synthesize_model(folder / f"{kind}{seed}", scene=sc, constant=C, n_frames=N_FRAMES, shape=SHAPE,
-                           seed=seed, spot_radius_boxes=(1.0, 1.3), mechanics=False)
+                           seed=seed, spot_radius_boxes=(1.0, 1.3), mechanics=False, overlap=overlap)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         spots, pairs = process(syn.out_dir, syn.scene_path)
@@ -42,7 +42,7 @@ def one(kind: str, seed: int, folder: Path) -> dict:
     boxes = boxes_table(plan)
     res = run_comparison(spots, pairs, boxes, plan.scene)
     st = syn.stats
-    c_eff = C * st["n_spots"] / st["n_thinned"]
+    c_eff = C * st["n_spots"] / st["n_thinned"]  # what was kept of what was drawn
     out = {
         "n": len(spots),
         "truth": st["n_spots"],
@@ -60,13 +60,13 @@ def one(kind: str, seed: int, folder: Path) -> dict:
     return out
 
 
-def main(n_seeds: int = 10) -> None:
+def main(n_seeds: int = 10, kinds=None, overlap: str = "defer", first: int = 1) -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        for kind in SCENES:
+        for kind in kinds or SCENES:
             rows = []
             t0 = time.perf_counter()
-            for seed in range(1, n_seeds + 1):
-                r = one(kind, seed, Path(tmp))
+            for seed in range(first, first + n_seeds):
+                r = one(kind, seed, Path(tmp), overlap)
                 rows.append(r)
                 extra = f" p_uniform={r['p_uniform']:.2g} p_relax={r['p_relax']:.2g}" if "p_uniform" in r else ""
                 print(f"{kind:10s} seed {seed:2d}: spots {r['n']:4d} (truth {r['truth']:4d})  z={r['z']:+.2f} "
@@ -88,4 +88,12 @@ def main(n_seeds: int = 10) -> None:
 
 
 if __name__ == "__main__":
-    main(int(sys.argv[1]) if len(sys.argv) > 1 else 10)
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenes", nargs="*", help=f"any of {list(SCENES)} (default all)")
+    ap.add_argument("--seeds", type=int, default=10)
+    ap.add_argument("--first", type=int, default=1, help="first seed (default 1)")
+    ap.add_argument("--overlap", default="defer", choices=("defer", "reject"))
+    a = ap.parse_args()
+    main(a.seeds, a.scenes, a.overlap, a.first)

@@ -23,9 +23,14 @@ analysed region and interpolated linearly (relative error ~1e-4 for
 ``[r_inner_mm, r_outer_mm]`` (the corners of the outermost boxes) take the
 value at the nearest end.
 
-The generator's overlap rejection (two spots of one pair too close to be told
-apart) thins the process slightly where it is densest; keep spots small and
-rare enough that ``stats["n_rejected_overlap"]`` stays at a few per cent.
+Two spots of one pair too close to be told apart are, by default here
+(``overlap="defer"`` of :func:`dwspipe.synth.sample_spots`), not dropped but
+moved to the next pair where they fit: every drawn spot is kept (except the
+few still pending after the last pair, ``stats["n_dropped_at_end"]``), so the
+injected constant is C itself; the price is a delay of a pair or two for a few
+per cent of the spots. ``overlap="reject"`` (the generator's default) would
+thin the process where it is densest and bias the fitted C low by the
+rejected fraction.
 
 :func:`synthesize_model` also writes a mechanical log ``mechanics.csv``
 (``t_s, strain``: the model's mean strain at every frame time), a synthetic
@@ -168,6 +173,7 @@ def synthesize_model(
     seed: int,
     mechanics: bool = True,
     n_radii: int = 257,
+    overlap: str = "defer",
     **kwargs: Any,
 ):
     """Write a synthetic sequence whose hot-spot rate is ``C · f(r, t)`` of the scene's model.
@@ -190,6 +196,9 @@ def synthesize_model(
         mean strain at every frame time.
     n_radii : int
         Radii of the rate table.
+    overlap : ``"defer"`` or ``"reject"``
+        Policy for spots too close to an earlier one of their pair (see the
+        module docstring).
     **kwargs
         Passed to :func:`dwspipe.synth.synthesize` (``spot_radius_boxes``,
         ``gap_px``, ``params``, ``mask``, ``bit_depth``, ``overwrite``, scene
@@ -211,13 +220,14 @@ def synthesize_model(
         if bad in kwargs:
             raise InputError(f"{bad}: synthesize_model draws with the model's rate; do not pass {bad}")
     sc = scene if isinstance(scene, Scene) else load_scene(scene)
-    scene_keys = {k: kwargs.pop(k) for k in list(kwargs) if k in _scene_keys()}
+    scene_keys = {k: kwargs.pop(k) for k in list(kwargs) if k in _scene_keys() and k != "mask"}
     sc = sc.with_overrides(**scene_keys)
     mask = kwargs.get("mask")
     mask_arr = _resolve_mask(mask if mask is not None else sc.analysis.mask, tuple(shape)) if (
         mask is not None or sc.analysis.mask) else None
     rate, res = model_rate(sc, constant=constant, n_frames=n_frames, shape=shape, mask=mask_arr, n_radii=n_radii)
-    out = synthesize(out_dir, n_frames=n_frames, shape=shape, seed=seed, scene=sc, rate=rate, **kwargs)
+    out = synthesize(out_dir, n_frames=n_frames, shape=shape, seed=seed, scene=sc, rate=rate, overlap=overlap,
+                     **kwargs)
     from .synth import AnalysedRegion
 
     region = AnalysedRegion.from_scene(tuple(shape), sc, mask=mask_arr)

@@ -80,18 +80,15 @@ def test_detection_is_complete(run):
     """The comparison measures the model, not the detector: every injected spot is found once."""
     st = run.synth.stats
     assert len(run.spots) == st["n_spots"] == len(run.synth.truth)
-    assert st["n_rejected_overlap"] <= 0.08 * st["n_thinned"]
+    # too-close spots are deferred to a later pair, not dropped
+    assert st["n_rejected_overlap"] == 0 and st["n_spots"] + st["n_dropped_at_end"] == st["n_thinned"]
+    assert st["n_dropped_at_end"] <= 2
     assert abs(st["n_thinned"] - st["expected_spots"]) < 3.5 * math.sqrt(st["expected_spots"])
 
 
 def test_constant_recovered_and_chi2_consistent(run):
     res = run.result
-    st = run.synth.stats
     C = CONSTANT[run.kind]
-    # the generator drops spots too close to another of the same pair to be resolved: the
-    # injected process has the constant C * kept/drawn (a few per cent below C)
-    c_eff = C * st["n_spots"] / st["n_thinned"]
-    assert abs(res.constant - c_eff) < 3 * res.constant_stderr
     assert abs(res.constant - C) < 3 * res.constant_stderr
     assert res.dof == res.n_bins - 1 >= 10
     assert abs(res.chi2_per_dof - 1) < 3 * math.sqrt(2 / res.dof)

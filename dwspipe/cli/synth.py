@@ -31,9 +31,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     rate.add_argument("--rate-max", type=float, help="thinning bound (default: 1.1 x the maximum on a grid)")
     rate.add_argument("--spot-radius-boxes", type=float, nargs=2, default=(1.5, 3.0), metavar=("MIN", "MAX"),
                       help="disk radii, uniform in this range, boxes (default 1.5 3)")
-    rate.add_argument("--overlap", choices=("reject", "defer"), default="reject",
+    rate.add_argument("--model-rate", type=float, metavar="C",
+                      help="draw hot spots with rate C * f(r, t), f the fluidity model of the scene's [protocol] and "
+                           "[model] (C in spots per mm^2 per s per unit fluidity); also writes mechanics.csv "
+                           "(the model's mean strain)")
+    rate.add_argument("--overlap", choices=("reject", "defer"), default=None,
                       help="a spot too close to an earlier one of its pair is rejected (default) or deferred "
-                           "to the next pair where it fits")
+                           "to the next pair where it fits (default with --model-rate)")
     rate.add_argument("--gap-px", type=float, help="minimum free distance between disks of one pair (default 2 boxes)")
     opt = p.add_argument_group("speckle and camera")
     opt.add_argument("--speckle-px", type=float, default=2.2, help="speckle grain (FWHM), pixels (default 2.2)")
@@ -79,6 +83,13 @@ def run(args: argparse.Namespace) -> int:
     if args.rate_per_px2_s is not None and has_px:
         raise InputError("--rate-per-px2-s is for scenes without a pixel size; use --rate-per-mm2-s")
     rate = args.rate_per_mm2_s if args.rate_per_mm2_s is not None else (args.rate_per_px2_s or 0.0)
+    if args.model_rate is not None:
+        if args.rate_per_mm2_s is not None or args.rate_per_px2_s is not None:
+            raise InputError("--model-rate replaces --rate-per-mm2-s/--rate-per-px2-s; give only one")
+        if args.radial_profile != "uniform" or args.temporal_profile != "constant" or args.rate_max is not None:
+            raise InputError("--model-rate: the model gives the profiles; drop --radial-profile, --temporal-profile "
+                             "and --rate-max")
+    overlap = args.overlap or ("defer" if args.model_rate is not None else "reject")
 
     params = SpeckleParams(
         speckle_px=args.speckle_px,
@@ -88,29 +99,39 @@ def run(args: argparse.Namespace) -> int:
         read_noise_e=args.read_noise_e,
         mean_level=args.mean_level,
     )
-    res = synthesize(
-        args.out_dir,
-        n_frames=args.frames,
-        shape=tuple(args.shape),
-        seed=args.seed,
-        scene=base,
-        rate=rate,
-        radial_profile=args.radial_profile,
-        temporal_profile=args.temporal_profile,
-        rate_max=args.rate_max,
-        spot_radius_boxes=tuple(args.spot_radius_boxes),
-        gap_px=args.gap_px,
-        overlap=args.overlap,
-        mask=mask,
-        params=params,
-        fmt="png" if args.png else "tif",
-        stack=args.stack,
-        compress=args.compress,
-        overwrite=args.overwrite,
-        **overrides,
-    )
+    if args.model_rate is not None:
+        from ..synth_model import synthesize_model
+
+        res = synthesize_model(
+            args.out_dir, scene=base, constant=args.model_rate, n_frames=args.frames, shape=tuple(args.shape),
+            seed=args.seed, overlap=overlap, spot_radius_boxes=tuple(args.spot_radius_boxes), gap_px=args.gap_px,
+            mask=mask, params=params, fmt="png" if args.png else "tif", stack=args.stack, compress=args.compress,
+            overwrite=args.overwrite, **overrides,
+        )
+    else:
+        res = synthesize(
+            args.out_dir,
+            n_frames=args.frames,
+            shape=tuple(args.shape),
+            seed=args.seed,
+            scene=base,
+            rate=rate,
+            radial_profile=args.radial_profile,
+            temporal_profile=args.temporal_profile,
+            rate_max=args.rate_max,
+            spot_radius_boxes=tuple(args.spot_radius_boxes),
+            gap_px=args.gap_px,
+            overlap=overlap,
+            mask=mask,
+            params=params,
+            fmt="png" if args.png else "tif",
+            stack=args.stack,
+            compress=args.compress,
+            overwrite=args.overwrite,
+            **overrides,
+        )
     st = res.stats
-    note = (f"{st['n_rejected_overlap']} rejected as overlapping" if args.overlap == "reject"
+    note = (f"{st['n_rejected_overlap']} rejected as overlapping" if overlap == "reject"
             else f"{st['n_deferred']} deferred, {st['n_dropped_at_end']} dropped at the end")
     print(f"dwspipe synth: wrote {args.frames} frames, {st['n_spots']} hot spots ({note}) to {res.out_dir}")
     return 0

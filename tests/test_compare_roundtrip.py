@@ -7,10 +7,9 @@ vane). 60 frames of 384² px, 8 px boxes, 4 annuli × 3–4 windows.
 Each assertion on the constant and on chi2 is a 3-sigma test of one random
 realisation: it fails for about 1 % of seeds even when everything is right.
 ``benchmarks/compare_roundtrip.py`` runs many seeds and shows the calibration
-(pull mean ~0 and sd ~1 after the generator's overlap rejection, mean
-chi2/dof ~1); with seed 1 the relaxation data happen to hold a 3.6-sigma
-fluctuation of the *injected* spots in one bin (chi2/dof 2.3, p = 0.007), so
-the tests use seed 2.
+(pull mean ~0 and sd ~1, mean chi2/dof ~1); with seed 1 the relaxation data
+happen to hold a 3.6-sigma fluctuation of the *injected* spots in one bin
+(chi2/dof 2.26, p = 0.010, at the edge of the band), so the tests use seed 2.
 """
 
 from __future__ import annotations

@@ -113,9 +113,8 @@ def test_model_integrated_over_the_observed_region(run):
         assert lam[np.ix_(ip, ib)].sum() == pytest.approx(row.expected_count, rel=2e-3)
 
 
+@pytest.mark.parametrize("run", ["modulated"], indirect=True)
 def test_wrong_models_are_rejected(run):
-    if run.kind != "modulated":
-        pytest.skip("the wrong-model test is on the modulated data")
     res = run.result
     assert res.p_value > 0.01
     density = radial_density(run.spots, run.pairs, run.scene, boxes=run.boxes)

@@ -122,5 +122,10 @@ def format_summary(res) -> str:
     if res.slopes is not None:
         lines.append("N_c against strain (regime: measured ± stderr | model):")
         for r in res.slopes.itertuples(index=False):
-            lines.append(f"  {r.regime}: {r.slope_measured:.5g} ± {r.stderr_measured:.2g} | {r.slope_model:.5g}")
+            if r.slope_measured == r.slope_measured:
+                meas = f"{r.slope_measured:.5g} ± {r.stderr_measured:.2g}"
+            else:
+                meas = "n/a (no mechanical log)" if res.curves is None or res.curves["strain_measured"].isna().all() else "n/a"
+            if r.slope_model == r.slope_model or r.slope_measured == r.slope_measured:
+                lines.append(f"  {r.regime}: {meas} | {r.slope_model:.5g}")
     return "\n".join(lines)

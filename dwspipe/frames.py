@@ -35,6 +35,9 @@ class BadFrameError(InputError):
         super().__init__(message)
         self.index = index
 
+    def __reduce__(self):  # picklable with its index (errors travel back from Dask workers)
+        return (type(self), (str(self), self.index))
+
 
 def natural_key(path: str | Path) -> list:
     """Sort key splitting digits from text, so ``f2`` sorts before ``f10``."""

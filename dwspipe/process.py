@@ -16,7 +16,9 @@ by one frame cover every pair exactly once.
 
 from __future__ import annotations
 
+import queue
 import sys
+import threading
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -26,11 +28,11 @@ import numpy as np
 import pandas as pd
 
 from .errors import DwspipeWarning, InputError
-from .frames import FrameSequence, read_frame_times
+from .frames import BadFrameError, FrameSequence, read_frame_times
 from .geometry import analysed_boxes, box_centres_px, grid_shape, px_to_mm
 from .scene import Scene, find_scene, load_scene
 from .schema import BOXES, PAIRS, SPOTS, conform, empty
-from .spots import detect_spots, hot_fraction
+from .spots import hot_fraction, spot_columns
 
 __all__ = [
     "Plan",
@@ -41,7 +43,15 @@ __all__ = [
     "boxes_table",
     "output_paths",
     "write_outputs",
+    "chunk_ranges",
+    "merge_results",
+    "process_to_files",
 ]
+
+#: frames decoded ahead of the computation by the reader thread
+DEFAULT_PREFETCH = 4
+#: pairs per checkpointed chunk (``--chunk-pairs``)
+DEFAULT_CHUNK_PAIRS = 256
 
 NO_SCENE_WARNING = (
     "no scene (no scene.toml next to the frames and no --scene): positions are reported "
@@ -168,11 +178,27 @@ def _pair_row(plan: Plan, k: int, gI: np.ndarray, n_spots: int, excluded: bool, 
     }
 
 
-def analyse_pair(plan: Plan, k: int, gI: np.ndarray):
-    """Detect the hot spots of pair ``k`` from its g_I map: ``(labels, spots, pair_row)``."""
+def _missing_row(plan: Plan, k: int) -> dict:
+    """Pair row of a pair touching an unreadable frame (``--skip-bad-frames``)."""
+    return {
+        "frame": k,
+        "t_s": float(plan.times_s[k]),
+        "dt_s": float(plan.times_s[k] - plan.times_s[k - 1]),
+        "n_valid_boxes": 0,
+        "gI_median": float("nan"),
+        "hot_fraction": float("nan"),
+        "n_spots": 0,
+        "excluded": False,
+        "missing": True,
+        "undefined_boxes": np.zeros(0, dtype=np.int64),
+    }
+
+
+def _detect(plan: Plan, k: int, gI: np.ndarray):
+    """``(labels, spot columns or None, pair_row)`` of pair ``k``; see :func:`analyse_pair`."""
     a = plan.scene.analysis
     n_valid, frac = hot_fraction(gI, threshold=a.threshold)
-    det = detect_spots(
+    labels, cols = spot_columns(
         gI,
         box_px=a.box_px,
         threshold=a.threshold,
@@ -184,9 +210,84 @@ def analyse_pair(plan: Plan, k: int, gI: np.ndarray):
         pixel_size_um=plan.scene.camera.pixel_size_um,
     )
     excluded = bool(n_valid > 0 and frac > a.exclude_fraction)
-    spots = det.spots.iloc[:0] if excluded else det.spots
-    labels = np.zeros_like(det.labels) if excluded else det.labels
-    return labels, spots, _pair_row(plan, k, gI, len(spots), excluded, frac, n_valid)
+    n_spots = 0 if cols is None else len(cols["frame"])
+    if excluded:
+        cols, n_spots = None, 0
+        labels = np.zeros_like(labels)
+    elif n_spots == 0:
+        cols = None
+    return labels, cols, _pair_row(plan, k, gI, n_spots, excluded, frac, n_valid)
+
+
+def analyse_pair(plan: Plan, k: int, gI: np.ndarray):
+    """Detect the hot spots of pair ``k`` from its g_I map: ``(labels, spots, pair_row)``."""
+    labels, cols, row = _detect(plan, k, gI)
+    spots = empty(SPOTS) if cols is None else conform(cols, SPOTS)
+    return labels, spots, row
+
+
+class _Prefetch:
+    """Read frames ``indices`` in a background thread into a bounded queue.
+
+    Items are ``(k, frame, exc)``: ``exc`` is the exception raised by
+    ``seq.read(k)`` (then ``frame`` is None). At most ``depth`` decoded frames
+    wait in the queue, so memory stays bounded whatever the sequence length.
+    Decoding (tifffile/OpenCV) releases the GIL during I/O and copies, and the
+    Numba kernels release it while they compute, so reading the next frames
+    overlaps with processing the current pair.
+    """
+
+    def __init__(self, seq: FrameSequence, indices: range, depth: int):
+        self._seq = seq
+        self._indices = indices
+        self._q: queue.Queue = queue.Queue(maxsize=max(1, depth))
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._work, name="dwspipe-reader", daemon=True)
+        self._thread.start()
+
+    def _work(self) -> None:
+        for k in self._indices:
+            if self._stop.is_set():
+                return
+            try:
+                item = (k, self._seq.read(k), None)
+            except BaseException as exc:  # noqa: BLE001 - handed to the consumer
+                item = (k, None, exc)
+            while not self._stop.is_set():
+                try:
+                    self._q.put(item, timeout=0.05)
+                    break
+                except queue.Full:
+                    continue
+
+    def __iter__(self):
+        for _ in self._indices:
+            yield self._q.get()
+
+    def close(self) -> None:
+        self._stop.set()
+        while self._thread.is_alive():
+            try:
+                self._q.get(timeout=0.05)
+            except queue.Empty:
+                pass
+        self._thread.join()
+
+
+def _frames(seq: FrameSequence, indices: range, prefetch: int):
+    """Yield ``(k, frame, exc)`` for ``indices``, read ahead by ``prefetch`` frames (0: inline)."""
+    if prefetch <= 0:
+        for k in indices:
+            try:
+                yield k, seq.read(k), None
+            except BadFrameError as exc:
+                yield k, None, exc
+        return
+    reader = _Prefetch(seq, indices, prefetch)
+    try:
+        yield from reader
+    finally:
+        reader.close()
 
 
 def process_chunk(
@@ -196,33 +297,110 @@ def process_chunk(
     stop: int,
     *,
     on_pair: Callable[[int, np.ndarray], None] | None = None,
+    skip_bad_frames: bool = False,
+    prefetch: int = DEFAULT_PREFETCH,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Process frames ``[start, stop)``: the pairs ``start+1 .. stop-1``.
 
-    ``on_pair(k, gI)`` is called after each pair (progress bars, map writers).
-    Returns the spot and pair tables of the chunk (full schema even when empty).
+    This one function does the work of every run: serial, checkpointed and
+    distributed runs call it on the chunks of :func:`chunk_ranges` and
+    :func:`merge_results` concatenates what it returns.
+
+    Parameters
+    ----------
+    seq, plan : from :func:`prepare`
+    start, stop : int
+        Frame range; chunks overlapping by one frame cover every pair once.
+    on_pair : callable, optional
+        ``on_pair(k, gI)`` after each pair (progress bars, map writers); the
+        map of a missing pair is all NaN.
+    skip_bad_frames : bool
+        If False (default) an unreadable or mismatched frame raises
+        :class:`~dwspipe.frames.BadFrameError` naming the file. If True the
+        two pairs touching it get rows with ``missing=True`` (NaN statistics,
+        no spots) and a :class:`~dwspipe.errors.DwspipeWarning` names it.
+    prefetch : int
+        Frames decoded ahead in a reader thread (0: read inline).
+
+    Returns
+    -------
+    spots, pairs : pandas.DataFrame
+        The chunk's tables (full schema even when empty).
     """
     from .correlate import frame_box_stats, pair_correlation
 
+    if not 0 <= start < stop <= plan.n_frames:
+        raise InputError(f"chunk: frame range [{start}, {stop}) outside 0..{plan.n_frames}")
     box = plan.box_px
     active = plan.active
-    spot_parts, pair_rows = [], []
-    prev = seq.read(start)
-    prev_stats = frame_box_stats(prev, box=box, active=active)
-    for k in range(start + 1, stop):
-        cur = seq.read(k)
-        cur_stats = frame_box_stats(cur, box=box, active=active)
-        gI = pair_correlation(prev, cur, prev_stats, cur_stats, box=box, active=active)
-        _, spots, row = analyse_pair(plan, k, gI)
-        if len(spots):
-            spot_parts.append(spots)
-        pair_rows.append(row)
-        if on_pair is not None:
-            on_pair(k, gI)
+    spot_cols: list[dict] = []
+    pair_rows: list[dict] = []
+    nan_map = None
+    prev = prev_stats = None
+    for k, cur, exc in _frames(seq, range(start, stop), prefetch):
+        if exc is not None:
+            if not (skip_bad_frames and isinstance(exc, BadFrameError)):
+                raise exc
+            warnings.warn(f"skipping bad frame: {exc}", DwspipeWarning, stacklevel=2)
+            cur = cur_stats = None
+        else:
+            cur_stats = frame_box_stats(cur, box=box, active=active)
+        if k > start:
+            if prev is None or cur is None:
+                row = _missing_row(plan, k)
+                if nan_map is None:
+                    nan_map = np.full(plan.grid, np.nan)
+                gI = nan_map
+            else:
+                gI = pair_correlation(prev, cur, prev_stats, cur_stats, box=box, active=active)
+                _, cols, row = _detect(plan, k, gI)
+                if cols is not None:
+                    spot_cols.append(cols)
+            pair_rows.append(row)
+            if on_pair is not None:
+                on_pair(k, gI)
         prev, prev_stats = cur, cur_stats
-    spots = pd.concat(spot_parts, ignore_index=True) if spot_parts else empty(SPOTS)
+    if spot_cols:
+        spots = conform({c: np.concatenate([d[c] for d in spot_cols]) for c in SPOTS}, SPOTS)
+    else:
+        spots = empty(SPOTS)
     pairs = conform(pd.DataFrame(pair_rows), PAIRS) if pair_rows else empty(PAIRS)
     return spots, pairs
+
+
+def chunk_ranges(n_frames: int, chunk_pairs: int | None = None) -> list[tuple[int, int]]:
+    """Split ``n_frames`` frames into frame ranges overlapping by one frame.
+
+    Chunk ``i`` is ``[i*p, min(i*p + p + 1, n_frames))``: it holds the pairs
+    ``i*p + 1 .. i*p + p``, so the chunks cover every pair exactly once.
+    ``chunk_pairs=None`` gives one chunk.
+
+    Examples
+    --------
+    >>> chunk_ranges(8, 3)
+    [(0, 4), (3, 7), (6, 8)]
+    """
+    if n_frames < 2:
+        raise InputError(f"chunk_ranges: {n_frames} frames, at least two are needed")
+    p = n_frames - 1 if chunk_pairs is None else int(chunk_pairs)
+    if p < 1:
+        raise InputError(f"chunk_pairs: must be >= 1, got {chunk_pairs!r}")
+    return [(s, min(s + p + 1, n_frames)) for s in range(0, n_frames - 1, p)]
+
+
+def merge_results(parts) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Concatenate chunk results ``[(spots, pairs), ...]`` given in frame order.
+
+    Associative (merging merged results gives the same tables), and the
+    result of merging the chunks of :func:`chunk_ranges` equals the result
+    of one chunk over the whole sequence.
+    """
+    parts = list(parts)
+    spots = [s for s, _ in parts if len(s)]
+    pairs = [p for _, p in parts if len(p)]
+    s = pd.concat(spots, ignore_index=True) if spots else empty(SPOTS)
+    p = pd.concat(pairs, ignore_index=True) if pairs else empty(PAIRS)
+    return s, p
 
 
 def boxes_table(plan: Plan) -> pd.DataFrame:
@@ -279,6 +457,10 @@ def process(
     *,
     progress: bool = False,
     maps: str | Path | None = None,
+    skip_bad_frames: bool = False,
+    client=None,
+    chunk_pairs: int | None = None,
+    prefetch: int = DEFAULT_PREFETCH,
     **overrides,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Detect hot spots in every pair of successive frames.
@@ -294,6 +476,18 @@ def process(
         Show a progress bar on stderr.
     maps : str or Path, optional
         Also save the g_I maps as a float32 multi-page TIFF (one page per pair).
+        Not with ``client``.
+    skip_bad_frames : bool
+        Mark the two pairs touching an unreadable frame as missing and go on
+        (default: stop with :class:`~dwspipe.frames.BadFrameError`).
+    client : distributed.Client, optional
+        Run the chunks on this Dask cluster (see :mod:`dwspipe.distributed`).
+    chunk_pairs : int, optional
+        Pairs per chunk (default: one chunk; with ``client``, enough chunks to
+        keep every worker busy, at most ``DEFAULT_CHUNK_PAIRS`` pairs each).
+        The result does not depend on it.
+    prefetch : int
+        Frames decoded ahead in a reader thread (0: read inline).
     **overrides
         Scene keys by bare name (``threshold=0.4``, ``box_px=8``, ``center_px=(x, y)``).
 
@@ -310,49 +504,232 @@ def process(
     >>> spots, pairs = dwspipe.process("sample_data/frames")   # doctest: +SKIP
     """
     seq, plan = prepare(frames, scene, **overrides)
-    spots, pairs = _run(seq, plan, progress=progress, maps=maps)
+    if client is not None and maps is not None:
+        raise InputError("maps: cannot save g_I maps from a distributed run (drop --maps or --workers/--scheduler)")
+    chunks = chunk_ranges(plan.n_frames, _chunk_size(plan, chunk_pairs, client))
+    results: dict[int, tuple] = {}
+    map_path = None if maps is None else (lambda i: Path(maps))
+    if maps is not None and len(chunks) > 1:
+        raise InputError("maps: saving g_I maps needs a single chunk (leave chunk_pairs unset)")
+    _execute(
+        seq,
+        plan,
+        chunks,
+        list(range(len(chunks))),
+        results.__setitem__,
+        progress=progress,
+        skip_bad_frames=skip_bad_frames,
+        prefetch=prefetch,
+        client=client,
+        map_path=map_path,
+    )
+    spots, pairs = merge_results(results[i] for i in range(len(chunks)))
     prov = run_provenance(seq, plan)
     spots.attrs["dwspipe"] = prov
     pairs.attrs["dwspipe"] = prov
     return spots, pairs
 
 
-def _run(seq: FrameSequence, plan: Plan, *, progress: bool, maps: str | Path | None):
+def _chunk_size(plan: Plan, chunk_pairs: int | None, client) -> int | None:
+    if chunk_pairs is not None or client is None:
+        return chunk_pairs
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    return max(1, min(DEFAULT_CHUNK_PAIRS, -(-(plan.n_frames - 1) // (4 * n_workers))))
+
+
+def _execute(
+    seq: FrameSequence,
+    plan: Plan,
+    chunks: list[tuple[int, int]],
+    todo: list[int],
+    on_result: Callable[[int, tuple], None],
+    *,
+    progress: bool = False,
+    skip_bad_frames: bool = False,
+    prefetch: int = DEFAULT_PREFETCH,
+    client=None,
+    map_path: Callable[[int], Path] | None = None,
+) -> None:
+    """Run :func:`process_chunk` on chunks ``todo``, locally or on ``client``.
+
+    ``on_result(i, (spots, pairs))`` receives each chunk's result (in chunk
+    order locally, as they complete on a cluster). ``map_path(i)``, if
+    given, is where chunk ``i``'s g_I maps are written (atomically).
+    """
     from tqdm import tqdm
 
-    bar = tqdm(total=plan.n_frames - 1, unit="pair", file=sys.stderr, disable=not progress, desc="process")
-    writer = None
-    ctx = None
+    n_pairs = sum(chunks[i][1] - chunks[i][0] - 1 for i in todo)
+    bar = tqdm(total=n_pairs, unit="pair", file=sys.stderr, disable=not progress, desc="process")
     try:
-        if maps is not None:
-            import tifffile
+        if client is not None:
+            from .distributed import map_chunks
 
-            from .io import atomic_path
+            def on_done(i, result):
+                on_result(i, result)
+                bar.update(chunks[i][1] - chunks[i][0] - 1)
 
-            ctx = atomic_path(maps)
-            tmp = ctx.__enter__()
-            writer = tifffile.TiffWriter(tmp, bigtiff=True)
-
-        def on_pair(k, gI):
-            if writer is not None:
-                writer.write(gI.astype(np.float32), contiguous=True, metadata={"frame": k})
-            bar.update(1)
-
-        spots, pairs = process_chunk(seq, plan, 0, plan.n_frames, on_pair=on_pair)
-        if writer is not None:
-            writer.close()
-            writer = None
-            ctx.__exit__(None, None, None)
-            ctx = None
-        return spots, pairs
-    except BaseException as exc:
-        if writer is not None:
-            writer.close()
-        if ctx is not None:
-            ctx.__exit__(type(exc), exc, exc.__traceback__)
-        raise
+            map_chunks(client, seq, plan, chunks, todo, on_done, skip_bad_frames=skip_bad_frames)
+            return
+        for i in todo:
+            start, stop = chunks[i]
+            if map_path is None:
+                result = process_chunk(
+                    seq, plan, start, stop, on_pair=lambda k, gI: bar.update(1),
+                    skip_bad_frames=skip_bad_frames, prefetch=prefetch,
+                )
+            else:
+                result = _chunk_with_maps(seq, plan, start, stop, map_path(i), bar, skip_bad_frames, prefetch)
+            on_result(i, result)
     finally:
         bar.close()
+
+
+def _chunk_with_maps(seq, plan, start, stop, path: Path, bar, skip_bad_frames: bool, prefetch: int):
+    import tifffile
+
+    from .io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with tifffile.TiffWriter(tmp, bigtiff=True) as writer:
+
+            def on_pair(k, gI):
+                writer.write(gI.astype(np.float32), contiguous=True, metadata={"frame": k})
+                bar.update(1)
+
+            return process_chunk(
+                seq, plan, start, stop, on_pair=on_pair, skip_bad_frames=skip_bad_frames, prefetch=prefetch
+            )
+
+
+def process_to_files(
+    frames,
+    out: str | Path,
+    scene: Scene | str | Path | None = None,
+    *,
+    resume: bool = False,
+    skip_bad_frames: bool = False,
+    client=None,
+    chunk_pairs: int | None = None,
+    maps: str | Path | None = None,
+    progress: bool = False,
+    prefetch: int = DEFAULT_PREFETCH,
+    log: Callable[[str], None] | None = None,
+    provenance: dict | None = None,
+    **overrides,
+) -> dict[str, Path]:
+    """Process a sequence into ``out`` and its sibling tables, checkpointing every chunk.
+
+    This is what ``dwspipe process`` runs. Each chunk of ``chunk_pairs``
+    pairs (default ``DEFAULT_CHUNK_PAIRS``) is saved as Parquet parts in the
+    sidecar ``<out>.partial/`` (see :mod:`dwspipe.checkpoint`) as soon as it
+    is done; at the end the parts are consolidated into ``out``,
+    ``*.pairs.parquet`` and ``*.boxes.parquet`` (each written atomically, the
+    spots table last) and the sidecar is removed. A killed run started again
+    with ``resume=True`` redoes only the chunks that were not saved, and its
+    tables are identical to those of an uninterrupted run.
+
+    Parameters
+    ----------
+    frames, scene, **overrides
+        As for :func:`process`.
+    out : str or Path
+        The spots table.
+    resume : bool
+        Continue from the sidecar if there is one (its chunking is kept).
+        Without it an existing sidecar is replaced.
+    skip_bad_frames, client, prefetch
+        As for :func:`process`.
+    chunk_pairs : int, optional
+        Pairs per checkpointed chunk.
+    maps : str or Path, optional
+        Also save the g_I maps (float32 TIFF stack, one page per pair); not with ``client``.
+    progress : bool
+        Progress bar on stderr.
+    log : callable, optional
+        Receives one-line progress messages (resumed chunks).
+    provenance : dict, optional
+        Extra provenance fields (the CLI passes its ``argv``).
+
+    Returns
+    -------
+    dict
+        ``{"spots": Path, "pairs": Path, "boxes": Path}`` (and ``"maps"``).
+
+    Raises
+    ------
+    InputError
+        Bad input, or ``resume`` on a checkpoint made with other inputs or parameters.
+    """
+    from .checkpoint import MANIFEST_VERSION, Checkpoint, input_files
+
+    seq, plan = prepare(frames, scene, **overrides)
+    if client is not None and maps is not None:
+        raise InputError("--maps: cannot save g_I maps from a distributed run (drop --maps or --workers/--scheduler)")
+    ck = Checkpoint(out)
+    p = chunk_pairs
+    if p is None:
+        p = DEFAULT_CHUNK_PAIRS if client is None else _chunk_size(plan, None, client)
+    manifest = {
+        "version": MANIFEST_VERSION,
+        "fingerprint": plan.fingerprint(),
+        "inputs": input_files(seq, plan),
+        "maps": maps is not None,
+        "skip_bad_frames": bool(skip_bad_frames),
+        "chunk_pairs": int(p),
+    }
+    done: set[int] = set()
+    if resume and ck.exists():
+        old = ck.check(manifest)
+        p = int(old["chunk_pairs"])
+        manifest["chunk_pairs"] = p
+        chunks = chunk_ranges(plan.n_frames, p)
+        done = ck.done(len(chunks))
+        if log is not None:
+            log(f"resuming from {ck.path}: {len(done)} of {len(chunks)} chunks already done")
+    else:
+        chunks = chunk_ranges(plan.n_frames, p)
+        ck.start(manifest)
+    todo = [i for i in range(len(chunks)) if i not in done]
+    _execute(
+        seq,
+        plan,
+        chunks,
+        todo,
+        lambda i, r: ck.write(i, *r),
+        progress=progress,
+        skip_bad_frames=skip_bad_frames,
+        prefetch=prefetch,
+        client=client,
+        map_path=None if maps is None else (lambda i: ck.part(i, "maps")),
+    )
+    if log is not None and resume:
+        log(f"computed {len(todo)} chunks")
+    spots, pairs = merge_results(ck.read(i) for i in range(len(chunks)))
+    prov = run_provenance(seq, plan, **(provenance or {}))
+    maps_path = None
+    if maps is not None:
+        parts = [ck.part(i, "maps") for i in range(len(chunks))]
+        maps_path = _consolidate_maps(parts, Path(maps), pairs["frame"])
+    paths = write_outputs(out, spots, pairs, boxes_table(plan), prov)
+    if maps_path is not None:
+        paths["maps"] = maps_path
+    ck.remove()
+    return paths
+
+
+def _consolidate_maps(parts: list[Path], dest: Path, frames) -> Path:
+    """Concatenate the per-chunk map stacks into ``dest`` (atomically), pages in pair order."""
+    import tifffile
+
+    from .io import atomic_path
+
+    frames = iter(int(k) for k in frames)
+    with atomic_path(dest) as tmp, tifffile.TiffWriter(tmp, bigtiff=True) as writer:
+        for part in parts:
+            with tifffile.TiffFile(part) as tif:
+                for page in tif.pages:
+                    writer.write(page.asarray(), contiguous=True, metadata={"frame": next(frames)})
+    return dest
 
 
 def output_paths(out: str | Path) -> dict[str, Path]:

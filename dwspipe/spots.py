@@ -15,7 +15,7 @@ from scipy import ndimage
 from .geometry import px_to_mm
 from .schema import SPOTS, conform, empty
 
-__all__ = ["Detection", "detect_spots", "hot_fraction", "label_hot_boxes"]
+__all__ = ["Detection", "detect_spots", "hot_fraction", "label_hot_boxes", "spot_columns"]
 
 _STRUCTURE = {
     4: ndimage.generate_binary_structure(2, 1),
@@ -55,7 +55,7 @@ class Detection(NamedTuple):
     spots: pd.DataFrame  # SPOTS schema, one row per kept spot
 
 
-def detect_spots(
+def spot_columns(
     gI: np.ndarray,
     *,
     box_px: int,
@@ -66,17 +66,17 @@ def detect_spots(
     t_s: float = float("nan"),
     center_px: tuple[float, float] | None = None,
     pixel_size_um: float | None = None,
-) -> Detection:
-    """Find hot spots in a g_I map and describe each in one row.
+) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+    """The work of :func:`detect_spots` without building a DataFrame.
 
-    Centroids are area-weighted means of the box centres ``box*(j+0.5)``,
-    ``box*(i+0.5)`` in full-frame pixels; millimetre columns are NaN unless
-    both ``center_px`` and ``pixel_size_um`` are given (``area_mm2`` needs
-    only the pixel size). Regions smaller than ``min_boxes`` are dropped.
+    Returns ``(labels, columns)`` where ``columns`` maps every SPOTS column to
+    a 1-D array (None when there is no hot box at all). Streaming callers
+    collect these and build one table per chunk, which saves the per-pair
+    pandas overhead.
     """
     labels, n = label_hot_boxes(gI, threshold=threshold, connectivity=connectivity)
     if n == 0:
-        return Detection(labels, empty(SPOTS))
+        return labels, None
     ii, jj = np.nonzero(labels)
     lab = labels[ii, jj]
     g = gI[ii, jj]
@@ -100,22 +100,54 @@ def detect_spots(
     else:
         x_mm = y_mm = r_mm = th = np.full(m, np.nan)
     area_mm2 = area_px2 * (pixel_size_um / 1000.0) ** 2 if pixel_size_um is not None else np.full(m, np.nan)
-    df = conform(
-        {
-            "frame": np.full(m, frame, dtype=np.int64),
-            "t_s": np.full(m, t_s),
-            "x_px": xs,
-            "y_px": ys,
-            "x_mm": x_mm,
-            "y_mm": y_mm,
-            "r_mm": r_mm,
-            "theta_rad": th,
-            "n_boxes": counts.astype(np.int64),
-            "area_px2": area_px2,
-            "area_mm2": area_mm2,
-            "gI_min": gmin,
-            "gI_mean": gsum / counts,
-        },
-        SPOTS,
+    columns = {
+        "frame": np.full(m, frame, dtype=np.int64),
+        "t_s": np.full(m, t_s),
+        "x_px": xs,
+        "y_px": ys,
+        "x_mm": x_mm,
+        "y_mm": y_mm,
+        "r_mm": r_mm,
+        "theta_rad": th,
+        "n_boxes": counts.astype(np.int64),
+        "area_px2": area_px2,
+        "area_mm2": area_mm2,
+        "gI_min": gmin,
+        "gI_mean": gsum / counts,
+    }
+    return labels, columns
+
+
+def detect_spots(
+    gI: np.ndarray,
+    *,
+    box_px: int,
+    threshold: float,
+    min_boxes: int = 1,
+    connectivity: int = 8,
+    frame: int = 0,
+    t_s: float = float("nan"),
+    center_px: tuple[float, float] | None = None,
+    pixel_size_um: float | None = None,
+) -> Detection:
+    """Find hot spots in a g_I map and describe each in one row.
+
+    Centroids are area-weighted means of the box centres ``box*(j+0.5)``,
+    ``box*(i+0.5)`` in full-frame pixels; millimetre columns are NaN unless
+    both ``center_px`` and ``pixel_size_um`` are given (``area_mm2`` needs
+    only the pixel size). Regions smaller than ``min_boxes`` are dropped.
+    """
+    labels, columns = spot_columns(
+        gI,
+        box_px=box_px,
+        threshold=threshold,
+        min_boxes=min_boxes,
+        connectivity=connectivity,
+        frame=frame,
+        t_s=t_s,
+        center_px=center_px,
+        pixel_size_um=pixel_size_um,
     )
-    return Detection(labels, df)
+    if columns is None:
+        return Detection(labels, empty(SPOTS))
+    return Detection(labels, conform(columns, SPOTS))

@@ -1,6 +1,6 @@
 """Checkpoints of a processing run: a sidecar folder of per-chunk Parquet parts.
 
-A checkpointed run (``dwspipe process``, :func:`dwspipe.process.process_to_files`)
+A checkpointed run (``dwspipe process``, :func:`dwspipe.pipeline.process_to_files`)
 keeps its progress in a sidecar folder next to the output, ``<out>.partial/``::
 
     spots.parquet.partial/

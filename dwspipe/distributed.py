@@ -2,8 +2,8 @@
 
 Install with ``pip install "dwspipe[distributed]"``. The client prepares the
 run once, scatters the frame sequence and the plan to the workers, submits
-:func:`dwspipe.process.process_chunk` (the function the single-machine run
-uses) on the chunks of :func:`dwspipe.process.chunk_ranges`, and merges the
+:func:`dwspipe.pipeline.process_chunk` (the function the single-machine run
+uses) on the chunks of :func:`dwspipe.pipeline.chunk_ranges`, and merges the
 results in frame order. Workers must see the frame files under the same
 absolute paths (a shared file system); the results are small tables sent back
 to the client, which writes the checkpoint parts and the outputs.
@@ -93,11 +93,11 @@ def _absolute(seq):
 
 
 def _chunk_task(seq, plan, start: int, stop: int, skip_bad_frames: bool, numba_threads: int | None):
-    """What a worker runs: :func:`dwspipe.process.process_chunk` on one frame range."""
+    """What a worker runs: :func:`dwspipe.pipeline.process_chunk` on one frame range."""
     import warnings
 
     from .errors import DwspipeWarning
-    from .process import process_chunk
+    from .pipeline import process_chunk
 
     if numba_threads:
         import numba

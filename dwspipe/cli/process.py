@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..io import check_writable
-    from ..process import output_paths, process_to_files
+    from ..pipeline import output_paths, process_to_files
 
     check_run_arguments(args)
     for path in output_paths(args.out).values():

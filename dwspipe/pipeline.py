@@ -690,18 +690,23 @@ def process_to_files(
         chunks = chunk_ranges(plan.n_frames, p)
         ck.start(manifest)
     todo = [i for i in range(len(chunks)) if i not in done]
-    _execute(
-        seq,
-        plan,
-        chunks,
-        todo,
-        lambda i, r: ck.write(i, *r),
-        progress=progress,
-        skip_bad_frames=skip_bad_frames,
-        prefetch=prefetch,
-        client=client,
-        map_path=None if maps is None else (lambda i: ck.part(i, "maps")),
-    )
+    try:
+        _execute(
+            seq,
+            plan,
+            chunks,
+            todo,
+            lambda i, r: ck.write(i, *r),
+            progress=progress,
+            skip_bad_frames=skip_bad_frames,
+            prefetch=prefetch,
+            client=client,
+            map_path=None if maps is None else (lambda i: ck.part(i, "maps")),
+        )
+    except BaseException:
+        if not ck.done(len(chunks)):
+            ck.remove()  # nothing worth resuming
+        raise
     if log is not None and resume:
         log(f"computed {len(todo)} chunks")
     spots, pairs = merge_results(ck.read(i) for i in range(len(chunks)))

@@ -62,6 +62,27 @@ def check_run_arguments(args: argparse.Namespace) -> None:
         raise InputError("--maps: cannot save g_I maps from a distributed run (drop --maps or --workers/--scheduler)")
 
 
+def _resume_hint(out: Path):
+    """Add to a bad-frame error how to go on from the kept checkpoint."""
+    import contextlib
+
+    from ..checkpoint import sidecar_path
+    from ..errors import InputError
+    from ..frames import BadFrameError
+
+    @contextlib.contextmanager
+    def hint():
+        try:
+            yield
+        except BadFrameError as exc:
+            side = sidecar_path(out)
+            if side.is_dir():
+                raise InputError(f"{exc} (progress is kept in {side}: add --skip-bad-frames --resume to go on)") from None
+            raise
+
+    return hint()
+
+
 def run(args: argparse.Namespace) -> int:
     import sys
 
@@ -77,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     def log(msg: str) -> None:
         print(f"dwspipe: {msg}", file=sys.stderr)
 
-    with client_for(args) as client:
+    with client_for(args) as client, _resume_hint(args.out):
         paths = process_to_files(
             args.frames,
             args.out,

@@ -27,6 +27,9 @@ __all__ = ["connect", "map_chunks", "INSTALL_HINT"]
 
 INSTALL_HINT = 'pip install "dwspipe[distributed]"'
 
+#: how long connect() waits for a scheduler
+CONNECT_TIMEOUT = "10s"
+
 # Numba threads per task for the clients of local clusters made by connect()
 _NUMBA_THREADS: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
@@ -73,7 +76,7 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
             cluster.close()
     else:
         try:
-            client = distributed.Client(scheduler, timeout="10s")
+            client = distributed.Client(scheduler, timeout=CONNECT_TIMEOUT)
         except (OSError, TimeoutError) as exc:
             raise InputError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
         try:

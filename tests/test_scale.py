@@ -126,6 +126,24 @@ def test_prefetch_depths_agree_and_reader_thread_stops(seqdir):
     assert not [t for t in threading.enumerate() if t.name == "dwspipe-reader" and t.ident not in before]
 
 
+def test_reader_thread_reads_ahead_but_boundedly(seqdir):
+    seq, plan = prepare(seqdir)
+    read = []
+    original = seq.read
+    seq.read = lambda k, **kw: (read.append(k), original(k, **kw))[1]
+    seen = {}
+
+    def slow(k, gI):
+        if k == 1:
+            time.sleep(0.3)  # the consumer is busy: the reader fills the queue meanwhile
+            seen["ahead"] = max(read)
+
+    process_chunk(seq, plan, 0, plan.n_frames, on_pair=slow, prefetch=3)
+    # frames 0, 1 in use, 3 queued, at most one more decoded and waiting for room
+    assert 4 <= seen["ahead"] <= 5
+    assert read == list(range(plan.n_frames))
+
+
 def test_process_chunk_rejects_bad_range(seqdir):
     seq, plan = prepare(seqdir)
     with pytest.raises(InputError, match="chunk"):

@@ -106,3 +106,18 @@ def test_cli_scheduler_address(client, seqdir, tmp_path, capsys, monkeypatch):
     rc = main(["process", str(seqdir), "--out", str(tmp_path / "x.parquet"), "--scheduler", "tcp://127.0.0.1:1"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "cannot connect" in err[0]
+
+
+def test_cli_subprocess_with_local_workers(seqdir, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "o.parquet"
+    r = subprocess.run(
+        [sys.executable, "-m", "dwspipe", "process", str(seqdir), "--out", str(out), "--quiet", "--workers", "2"],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr
+    pd.testing.assert_frame_equal(pd.read_parquet(out), dwspipe.process(seqdir)[0])

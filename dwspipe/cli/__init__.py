@@ -23,6 +23,7 @@ from ..errors import DwspipeWarning, InputError
 COMMANDS = (
     "process",
     "process-many",
+    "synth",
 )
 
 

@@ -154,7 +154,7 @@ def accuracy(work: Path, box_sizes, *, n_frames: int, seed: int = 11) -> dict[in
 
     seq = work / f"synth_{n_frames}_{seed}"
     if not (seq / "truth.parquet").is_file():
-        synthesize(seq, n_frames=n_frames, shape=(1024, 1024), seed=seed, rate=2e-4,
+        synthesize(seq, n_frames=n_frames, shape=(1024, 1024), seed=seed, rate=4e-4,
                    pixel_size_um=25.0, center_px=(512.0, 512.0), overwrite=True)
     import pandas as pd
 
@@ -250,11 +250,13 @@ def main(argv=None) -> int:
     boxes = (8, 16, 32)
     nb = min(args.box_frames, n)
     seqb = linked_sequence(cache / f"seq_{nb}", sources, nb)
-    thr = {}
+    times: dict[int, list[float]] = {b: [] for b in boxes}
     for box in boxes:
-        time_process(two, box_px=box)
-        t = statistics.median(time_process(seqb, box_px=box) for _ in range(args.repeat))
-        thr[box] = (nb - 1) / t
+        time_process(two, box_px=box)  # warm-up
+    for _ in range(args.repeat):  # interleaved, so every box size sees the same machine load
+        for box in boxes:
+            times[box].append(time_process(seqb, box_px=box))
+    thr = {b: (nb - 1) / statistics.median(times[b]) for b in boxes}
     acc = accuracy(cache, boxes, n_frames=args.synth_frames)
     res["options"] = {str(b): {"pairs_per_s": thr[b], **acc.get(b, {})} for b in boxes}
     print("\nbox_px  pairs/s (2048^2)  precision  recall  (vs dwspipe.synthesize truth)")

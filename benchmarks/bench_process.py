@@ -215,8 +215,12 @@ def main(argv=None) -> int:
     two = linked_sequence(cache / "seq_2", sources, 2)
     res: dict = {"frames": n, "shape": list(SHAPE), "cpus": os.cpu_count()}
 
-    import dwspipe  # noqa: F401
+    import dwspipe.pipeline  # noqa: F401  (sets OMP_WAIT_POLICY=PASSIVE unless set)
+    import numba
 
+    res.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"), numba_threads=numba.get_num_threads())
+    print(f"{os.cpu_count()} CPUs, Numba {res['numba_threads']} threads, OMP_WAIT_POLICY={res['omp_wait_policy']}, "
+          f"load average {os.getloadavg()[0]:.1f}")
     time_process(two)  # warm-up: imports, Numba compilation / cache load
     time_read(sources)  # page cache
     reads, procs = [], []
@@ -264,6 +268,7 @@ def main(argv=None) -> int:
         a = acc.get(b)
         pr = f"{a['precision']:9.3f}  {a['recall']:6.3f}" if a else "   (dwspipe.synthesize not available)"
         print(f"{b:6d}  {thr[b]:15.1f}  {pr}")
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
     return 0

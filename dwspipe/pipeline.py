@@ -8,14 +8,23 @@ two pairs it belongs to; each pair (k-1, k) costs one cross-sum
 (mask ∩ image ∩ annulus r_inner..r_outer when the scene gives one) are
 computed.
 
+Frames are decoded ahead by a reader thread into a bounded queue
+(``prefetch`` frames), so reading overlaps with the kernels (which release the
+GIL); spot rows are gathered as arrays and become one table per chunk.
+
 The work is expressed as :func:`process_chunk` over a frame range, which is
-what chunked, resumable and distributed runs call too: a chunk of frames
-``[start, stop)`` yields the pairs ``start+1 .. stop-1``, so chunks overlapping
-by one frame cover every pair exactly once.
+what every run calls: a chunk of frames ``[start, stop)`` yields the pairs
+``start+1 .. stop-1``, so the chunks of :func:`chunk_ranges`, overlapping by
+one frame, cover every pair exactly once, and :func:`merge_results`
+concatenates their tables in frame order. :func:`process` runs them in memory
+(locally or on a Dask client, :mod:`dwspipe.distributed`);
+:func:`process_to_files` (the CLI) also checkpoints every chunk into a sidecar
+(:mod:`dwspipe.checkpoint`) so that a killed run can be resumed.
 """
 
 from __future__ import annotations
 
+import os
 import queue
 import sys
 import threading
@@ -33,6 +42,15 @@ from .geometry import analysed_boxes, box_centres_px, grid_shape, px_to_mm
 from .scene import Scene, find_scene, load_scene
 from .schema import BOXES, PAIRS, SPOTS, conform, empty
 from .spots import hot_fraction, spot_columns
+
+# OpenMP threads that spin while waiting (GNU libgomp's default) steal the
+# cores the reader thread and any other process need: on the shared 2-core
+# machine, parallel kernels ran 3x slower than with one thread, and reads in
+# the same process slowed down too. Waiting passively fixes both (measured in
+# README, section scale). libgomp reads this when it is loaded, i.e. at the
+# first parallel kernel call, so setting it here is early enough; a value set
+# by the user wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __all__ = [
     "Plan",

@@ -342,6 +342,39 @@ class AnalysedRegion:
 
         return px_to_mm(x_px, y_px, self.center_px, self.pixel_size_um)[2]
 
+    def observed_part(self, x_px, y_px, radius_px) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centroid ``(x, y)`` and area fraction of each disk's part inside the region.
+
+        Computed on the pixel grid (pixel centres inside the disk and inside an
+        analysed box). A detector that sees only the analysed boxes can at best
+        report this centroid: it differs from the disk centre for spots cut by
+        the mask, the image edge or the annulus. NaN centroid where nothing of
+        the disk is analysed.
+        """
+        x_px, y_px, radius_px = (np.asarray(v, dtype=np.float64) for v in (x_px, y_px, radius_px))
+        n = x_px.size
+        xo, yo, fr = np.full(n, np.nan), np.full(n, np.nan), np.zeros(n)
+        h, w = self.shape
+        b = self.box_px
+        ny, nx = self.boxes.shape
+        pix = np.zeros((h, w), dtype=bool)
+        pix[: ny * b, : nx * b] = np.repeat(np.repeat(self.boxes, b, axis=0), b, axis=1)
+        for k in range(n):
+            x, y, r = x_px[k], y_px[k], radius_px[k]
+            i0, i1 = max(int(math.floor(y - r)), 0), min(int(math.ceil(y + r)) + 1, h)
+            j0, j1 = max(int(math.floor(x - r)), 0), min(int(math.ceil(x + r)) + 1, w)
+            yy = np.arange(i0, i1, dtype=np.float64)[:, None] + 0.5
+            xx = np.arange(j0, j1, dtype=np.float64)[None, :] + 0.5
+            disk = (xx - x) ** 2 + (yy - y) ** 2 <= r * r
+            seen = disk & pix[i0:i1, j0:j1]
+            m = int(seen.sum())
+            fr[k] = m / (math.pi * r * r)
+            if m:
+                yi, xi = np.nonzero(seen)
+                xo[k] = float((xi + j0 + 0.5).mean())
+                yo[k] = float((yi + i0 + 0.5).mean())
+        return xo, yo, np.minimum(fr, 1.0)
+
     def bounds_px(self) -> tuple[float, float, float, float]:
         """Bounding rectangle ``(x0, x1, y0, y1)`` of the analysed boxes, pixels."""
         ii, jj = np.nonzero(self.boxes)
@@ -458,7 +491,10 @@ def sample_spots(
     -------
     truth : pandas.DataFrame
         Schema :data:`dwspipe.schema.TRUTH` plus ``t_s`` (the pair's time),
-        ``t_event_s`` (the drawn time), ``r_mm`` (NaN without geometry).
+        ``t_event_s`` (the drawn time), ``r_mm`` (NaN without geometry), and
+        ``x_obs_px``, ``y_obs_px``, ``observed_fraction``: the centroid and
+        area fraction of the disk's part inside the analysed region (see
+        :meth:`AnalysedRegion.observed_part`).
     stats : dict
         ``rate_max``, ``n_candidates`` (homogeneous draws over the bounding
         rectangle), ``n_in_region``, ``n_thinned`` (kept by thinning),
@@ -495,7 +531,8 @@ def sample_spots(
         "n_spots": 0,
         "rate_max": 0.0,
     }
-    columns = {**TRUTH, "t_s": "float64", "t_event_s": "float64", "r_mm": "float64"}
+    columns = {**TRUTH, "t_s": "float64", "t_event_s": "float64", "r_mm": "float64",
+               "x_obs_px": "float64", "y_obs_px": "float64", "observed_fraction": "float64"}
     if region.boxes.sum() == 0:
         stats["rate_max"] = float(rate_max or 0.0)
         return conform(pd.DataFrame({k: [] for k in columns}), columns), stats
@@ -536,6 +573,7 @@ def sample_spots(
     stats["n_deferred"] = n_deferred
     stats["max_delay_pairs"] = max_delay
     stats["n_spots"] = int(accepted.sum())
+    x_obs, y_obs, frac = region.observed_part(x[accepted], y[accepted], rad[accepted])
     df = pd.DataFrame({
         "frame": frame[accepted],
         "x_px": x[accepted],
@@ -544,6 +582,9 @@ def sample_spots(
         "t_s": frame[accepted] * dt,
         "t_event_s": t[accepted],
         "r_mm": r_mm[accepted],
+        "x_obs_px": x_obs,
+        "y_obs_px": y_obs,
+        "observed_fraction": frac,
     })
     df = df.sort_values("frame", kind="stable").reset_index(drop=True)  # deferred spots move later
     return conform(df, columns), stats

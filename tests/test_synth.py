@@ -427,7 +427,7 @@ def test_scene_mask_and_truth_files(tmp_path):
     m = cv2.imread(sc.analysis.mask, cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(m != 0, mask != 0)
     truth = read_parquet(out / "truth.parquet")
-    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm"]
+    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm", "x_obs_px", "y_obs_px", "observed_fraction"]
     assert dict(truth.dtypes.astype(str))["frame"] == "int64"
     pd.testing.assert_frame_equal(truth, res.truth)
     region = AnalysedRegion.from_scene((256, 256), sc, mask=m)
@@ -457,7 +457,7 @@ def test_empty_truth_keeps_the_schema(tmp_path):
     res = synthesize(tmp_path / "s", n_frames=3, shape=(32, 32), seed=1)
     truth = read_parquet(res.truth_path)
     assert len(truth) == 0
-    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm"]
+    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm", "x_obs_px", "y_obs_px", "observed_fraction"]
     assert truth["frame"].dtype == np.int64 and truth["x_px"].dtype == np.float64
 
 

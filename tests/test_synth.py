@@ -523,13 +523,10 @@ def test_bad_input(tmp_path, kwargs, match):
 
 
 @pytest.fixture
-def cli(monkeypatch):
+def cli():
     import dwspipe.cli as cli_mod
 
     assert "synth" in cli_mod.COMMANDS
-    # build the parser with this command only, so that the test does not depend
-    # on the other commands' modules being present on this branch
-    monkeypatch.setattr(cli_mod, "COMMANDS", ("synth",))
     return cli_mod.main
 
 
@@ -588,6 +585,20 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, capsys, argv):
     assert err.startswith("dwspipe: error:") and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
     assert [p for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_python_m_dwspipe_synth(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "dwspipe", "synth", str(out), "--frames", "2", "--shape", "32", "32",
+                        "--seed", "1"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (out / "truth.parquet").is_file()
+    r = subprocess.run([sys.executable, "-m", "dwspipe", "synth", str(out), "--frames", "2", "--shape", "32", "32",
+                        "--seed", "1"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
 def test_cli_refuses_a_non_empty_out_dir(tmp_path, cli, capsys):

@@ -345,8 +345,9 @@ class AnalysedRegion:
     def observed_part(self, x_px, y_px, radius_px) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Centroid ``(x, y)`` and area fraction of each disk's part inside the region.
 
-        Computed on the pixel grid (pixel centres inside the disk and inside an
-        analysed box). A detector that sees only the analysed boxes can at best
+        A disk entirely inside analysed boxes gives its centre and 1; a cut
+        disk is measured on the pixel grid (pixel centres inside the disk and
+        inside an analysed box). A detector that sees only the analysed boxes can at best
         report this centroid: it differs from the disk centre for spots cut by
         the mask, the image edge or the annulus. NaN centroid where nothing of
         the disk is analysed.
@@ -361,6 +362,11 @@ class AnalysedRegion:
         pix[: ny * b, : nx * b] = np.repeat(np.repeat(self.boxes, b, axis=0), b, axis=1)
         for k in range(n):
             x, y, r = x_px[k], y_px[k], radius_px[k]
+            bi0, bi1 = int(math.floor((y - r) / b)), int(math.floor((y + r) / b)) + 1
+            bj0, bj1 = int(math.floor((x - r) / b)), int(math.floor((x + r) / b)) + 1
+            if bi0 >= 0 and bj0 >= 0 and bi1 <= ny and bj1 <= nx and self.boxes[bi0:bi1, bj0:bj1].all():
+                xo[k], yo[k], fr[k] = x, y, 1.0  # the whole disk is analysed
+                continue
             i0, i1 = max(int(math.floor(y - r)), 0), min(int(math.ceil(y + r)) + 1, h)
             j0, j1 = max(int(math.floor(x - r)), 0), min(int(math.ceil(x + r)) + 1, w)
             yy = np.arange(i0, i1, dtype=np.float64)[:, None] + 0.5

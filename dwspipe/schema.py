@@ -73,11 +73,18 @@ def empty(schema: dict[str, str]) -> pd.DataFrame:
 
 
 def conform(df: pd.DataFrame | dict, schema: dict[str, str]) -> pd.DataFrame:
-    """Order and cast the columns of ``df`` to ``schema`` (extra columns kept at the end)."""
+    """Order and cast the columns of ``df`` to ``schema`` (extra columns kept at the end).
+
+    Rows keep their order; the result has a fresh 0..n-1 index whatever the
+    input's index was.
+    """
     df = pd.DataFrame(df)
+    n = len(df)
     out = {}
     for k, v in schema.items():
-        col = df[k] if k in df else pd.Series(np.full(len(df), np.nan), index=df.index)
-        out[k] = col.astype(v)
-    extra = {k: df[k] for k in df.columns if k not in schema}
-    return pd.DataFrame({**out, **extra}, index=pd.RangeIndex(len(df)))
+        col = df[k].to_numpy() if k in df else np.full(n, np.nan)
+        out[k] = pd.Series(col).astype(v) if v != "object" else pd.Series(list(col), dtype=object)
+    for k in df.columns:
+        if k not in schema:
+            out[k] = pd.Series(df[k].to_numpy())
+    return pd.DataFrame(out, index=pd.RangeIndex(n))

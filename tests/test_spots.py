@@ -104,3 +104,16 @@ def test_hot_fraction():
     gI = np.array([[0.1, 0.9], [np.nan, 0.2]])
     assert hot_fraction(gI, threshold=0.5) == (3, pytest.approx(2 / 3))
     assert hot_fraction(np.full((2, 2), np.nan), threshold=0.5)[0] == 0
+
+
+def test_conform_keeps_row_order_of_a_reindexed_frame():
+    import pandas as pd
+
+    from dwspipe.schema import TRUTH, conform
+
+    df = pd.DataFrame({"frame": [3, 1, 2], "x_px": [30.0, 10.0, 20.0], "y_px": 0.0, "radius_px": 1.0, "extra": list("cab")})
+    df = df.sort_values("frame")  # index is now 1, 2, 0
+    out = conform(df, TRUTH)
+    assert out.frame.tolist() == [1, 2, 3] and out.x_px.tolist() == [10.0, 20.0, 30.0]
+    assert out.extra.tolist() == ["a", "b", "c"] and list(out.index) == [0, 1, 2]
+    assert str(out.frame.dtype) == "int64"

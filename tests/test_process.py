@@ -136,7 +136,8 @@ def test_mask_restricts_analysed_boxes(tmp_path, rng):
 
 def _bad(tmp_path, capsys, argv, words):
     out = tmp_path / "o.parquet"
-    rc = main(["process", *argv, "--out", str(out), "--quiet", "--center-px", "0", "0", "--pixel-size-um", "50"])
+    # a scene is given so that no "pixels only" warning precedes the error; argv's flags come later and win
+    rc = main(["process", "--center-px", "0", "0", "--pixel-size-um", "50", *argv, "--out", str(out), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("dwspipe: error:"), err

@@ -1,10 +1,9 @@
-"""The whole pipeline against the synthetic ground truth: recall, precision, localisation."""
+"""The shipped sample against its ground truth (fresh synthetic runs: test_synth_roundtrip.py)."""
 
 from pathlib import Path
 
 import numpy as np
 import pandas as pd
-import pytest
 
 import dwspipe
 from dwspipe.io import read_parquet
@@ -50,30 +49,3 @@ def test_shipped_sample_against_truth():
     assert not pairs.excluded.any() and len(pairs) == 79
     # radial positions are consistent with the truth's
     assert spots.r_mm.between(12.7 - 1.2, 50 + 1.2).all()
-
-
-@pytest.mark.parametrize("bit_depth, box", [(16, 16), (8, 8), (32, 16)])
-def test_synthetic_sequence_against_truth(tmp_path, bit_depth, box):
-    res = dwspipe.synthesize(
-        tmp_path / "seq",
-        n_frames=24,
-        shape=(256, 320),
-        seed=7 + bit_depth,
-        rate=4e-3,
-        radial_profile="uniform",
-        bit_depth=bit_depth,
-        pixel_size_um=100.0,
-        center_px=(-10.0, 128.0),
-        r_inner_mm=3.0,
-        r_outer_mm=40.0,
-        box_px=box,
-        spot_radius_boxes=(1.5, 2.0),
-    )
-    truth = read_parquet(tmp_path / "seq" / "truth.parquet")
-    assert len(truth) >= 30, len(truth)
-    spots, pairs = dwspipe.process(tmp_path / "seq")
-    recall, precision, d = scores(truth, spots, box)
-    assert recall >= 0.95 and precision >= 0.95, (recall, precision, len(truth), len(spots))
-    assert np.median(d) < box / 2
-    # every detection lies in the analysed annulus
-    assert spots.r_mm.between(3.0 - box * 0.1, 40.0 + box * 0.1).all()

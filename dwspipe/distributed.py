@@ -49,8 +49,10 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
     """A ``distributed.Client``: to ``scheduler``, or to a local cluster of ``workers`` processes.
 
     The local cluster has one thread per worker process (Numba parallelises
-    inside each task over ``cpu_count // workers`` threads) and no dashboard.
-    The cluster is closed on exit.
+    inside each task over ``cpu_count // workers`` threads) and serves its
+    dashboard on a free port (``dashboard_address=None`` does not disable it
+    in recent distributed, and the default 8787 may be taken). The cluster
+    is closed on exit.
 
     Raises
     ------
@@ -65,7 +67,7 @@ def connect(scheduler: str | None = None, workers: int | None = None) -> Iterato
         if int(workers) < 1:
             raise InputError(f"--workers: must be >= 1, got {workers}")
         cluster = distributed.LocalCluster(
-            n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=None
+            n_workers=int(workers), threads_per_worker=1, processes=True, dashboard_address=":0"
         )
         client = distributed.Client(cluster)
         _NUMBA_THREADS[client] = max(1, (os.cpu_count() or 1) // int(workers))

@@ -101,6 +101,10 @@ class Checkpoint:
         """Replace any existing sidecar by an empty one holding ``manifest``."""
         self.remove()
         self.path.mkdir(parents=True)
+        self.write_manifest(manifest)
+
+    def write_manifest(self, manifest: dict) -> None:
+        """Write (or replace) the manifest atomically."""
         with atomic_path(self.manifest_path) as tmp:
             tmp.write_text(json.dumps(_jsonable(manifest), indent=1), encoding="utf-8")
 

@@ -700,6 +700,8 @@ def process_to_files(
         old = ck.check(manifest)
         p = int(old["chunk_pairs"])
         manifest["chunk_pairs"] = p
+        if manifest["skip_bad_frames"] and not old.get("skip_bad_frames"):
+            ck.write_manifest(manifest)  # parts may now hold missing pairs: a later resume must skip too
         chunks = chunk_ranges(plan.n_frames, p)
         done = ck.done(len(chunks))
         if log is not None:

@@ -197,6 +197,7 @@ def test_cli_bad_frame_error_and_skip(tmp_path, rng, capsys):
         rc = main(["process", str(tmp_path / "f"), "--out", str(out), "--quiet", "--resume", "--skip-bad-frames"])
     err = capsys.readouterr().err
     assert rc == 0 and "3 of 6 chunks already done" in err and "computed 3 chunks" in err
+    assert not sidecar_path(out).exists()
     _, pairs = read_tables(out)
     assert list(pairs.frame[pairs.missing]) == [13, 14]
     assert not sidecar_path(out).exists()
@@ -403,3 +404,21 @@ def test_works_without_dask_and_cli_says_how_to_install(seqdir, tmp_path):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and 'pip install "dwspipe[distributed]"' in lines[0]
     assert not (tmp_path / "o.parquet").exists()
+
+
+def test_resume_with_skip_is_remembered(tmp_path, rng, monkeypatch):
+    paths = make_sequence(tmp_path / "f", rng)
+    truncate(paths[13])
+    out = tmp_path / "o.parquet"
+    with pytest.raises(BadFrameError):
+        process_to_files(tmp_path / "f", out, chunk_pairs=4)
+    # resume with --skip-bad-frames, and crash before consolidating
+    monkeypatch.setattr("dwspipe.pipeline.merge_results", lambda parts: (_ for _ in ()).throw(RuntimeError("crash")))
+    with pytest.warns(DwspipeWarning), pytest.raises(RuntimeError):
+        process_to_files(tmp_path / "f", out, resume=True, skip_bad_frames=True)
+    monkeypatch.undo()
+    # the parts now hold missing pairs: resuming without --skip-bad-frames is refused
+    with pytest.raises(InputError, match="skip_bad_frames"):
+        process_to_files(tmp_path / "f", out, resume=True)
+    process_to_files(tmp_path / "f", out, resume=True, skip_bad_frames=True)
+    assert list(read_tables(out)[1].query("missing").frame) == [13, 14]

@@ -218,7 +218,9 @@ def _err_norm(seg, K, z, znew, h, rtol, mode, ncomp):
     e3 = 0.0
     for i in range(ncomp):
         if mode == 0 and i == 1 and ncomp == 2:
-            sc = rtol * abs(z[1]) + _TINY  # blow-up check: y relative to its start
+            # blow-up check: y relative to its change over the step, so that the
+            # crossing time is accurate to about rtol * h
+            sc = rtol * max(abs(z[1]), abs(znew[1] - z[1])) + _TINY
         elif mode == 0 and i == 3:
             sc = rtol * (max(abs(z[3]), abs(znew[3])) + seg[7] * max(abs(z[2]), abs(znew[2]))) + _TINY
         else:
@@ -249,6 +251,23 @@ def _first_step(seg, z, length, rtol, mode):
         rate = a * (abs(1.0 - sig * sig) + 2.0 * abs(sig * sgd) + sgd * sgd) + 1.0
     h = 0.05 * rtol ** 0.125 / max(rate, _TINY)
     return min(h, length)
+
+
+@jit
+def _bisect_crossing(seg, u, z, h, K, znew, ztmp):
+    """Step length in (0, h] at which the RK step's y crosses zero (K[0] = rhs(u, z))."""
+    lo = 0.0
+    hi = h
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        _step(seg, u, z, mid, K, znew, ztmp, 0)
+        if znew[1] > 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
 
 
 @jit
@@ -294,6 +313,7 @@ def integrate_segment(seg, z, length, h, rtol, targets, out_z, mode, K, znew, zt
     _rhs(seg, 0.0, z, K[0], mode)
     nsteps = 0
     rejected = False
+    tau_tried = np.inf
     while u < length:
         stop = length
         if jt < n_t and targets[jt] < stop:
@@ -309,24 +329,26 @@ def integrate_segment(seg, z, length, h, rtol, targets, out_z, mode, K, znew, zt
         nsteps += 1
         if nsteps > _MAX_STEPS:
             return h, STATUS_FAILED, np.nan, nsteps, jt
+        if mode == 0 and K[0, 1] < 0.0:
+            # y is decreasing: at frozen stress it would reach zero after tau.
+            # Near a pole the quadratures only let the steps shrink
+            # geometrically, so (each time tau has halved) try to step across
+            # the crossing with the (x, y) part alone.
+            tau = -z[1] / K[0, 1]
+            if tau < stop - u and tau < 0.5 * tau_tried:
+                tau_tried = tau
+                hc = min(1.5 * tau, stop - u)
+                _step(seg, u, z, hc, K, znew, ztmp, mode)
+                if not znew[1] > 0.0 and znew[0] == znew[0] and znew[1] == znew[1]:
+                    if _err_norm(seg, K, z, znew, hc, rtol, mode, 2) < 1.0:
+                        return h, STATUS_BLOWUP, u + _bisect_crossing(seg, u, z, hc, K, znew, ztmp), nsteps, jt
         bad = _step(seg, u, z, hh, K, znew, ztmp, mode)
         if mode == 0 and not znew[1] > 0.0 and znew[0] == znew[0] and znew[1] == znew[1]:
             # y crosses zero within this step: f blows up. Check the accuracy
             # of the (x, y) part only, then locate the crossing by bisection.
             err = _err_norm(seg, K, z, znew, hh, rtol, mode, 2)
             if err < 1.0:
-                lo = 0.0
-                hi = hh
-                for _ in range(200):
-                    mid = 0.5 * (lo + hi)
-                    if mid <= lo or mid >= hi:
-                        break
-                    _step(seg, u, z, mid, K, znew, ztmp, mode)
-                    if znew[1] > 0.0:
-                        lo = mid
-                    else:
-                        hi = mid
-                return h, STATUS_BLOWUP, u + 0.5 * (lo + hi), nsteps, jt
+                return h, STATUS_BLOWUP, u + _bisect_crossing(seg, u, z, hh, K, znew, ztmp), nsteps, jt
             h = hh * 0.25
             rejected = True
             continue

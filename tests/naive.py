@@ -136,5 +136,5 @@ def constant_stress_naive(a, sigma, f0, t):
     """f and int f at constant stress by the obvious formulas (no blow-up handling)."""
     c = a * (1 - sigma * sigma)
     f = f0 / (1 + a * f0 * (1 - sigma * sigma) * t)
-    integral = np.log(1 + a * f0 * (1 - sigma * sigma) * t) / c if c != 0 else f0 * t
+    integral = np.log1p(a * f0 * (1 - sigma * sigma) * t) / c if c != 0 else f0 * t
     return f, integral

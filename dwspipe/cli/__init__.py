@@ -22,6 +22,7 @@ from ..errors import DwspipeWarning, InputError
 #: command modules, in the order ``--help`` lists them
 COMMANDS = (
     "process",
+    "simulate",
 )
 
 

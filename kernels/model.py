@@ -26,10 +26,13 @@ Time is split into pieces on which the stress is smooth:
   (a Moebius map of ``f``). Once the direct integration of one period agrees
   with it, later periods are advanced by ``P`` alone, with ``int f`` over the
   period obtained by Gauss-Legendre quadrature of ``f`` at nodes where the
-  fundamental matrix is stored. Once the iteration has converged to the fixed
-  point (the periodic fluidity), whole runs of periods are added at once.
-  Requested times inside a period are reached by a direct integration from
-  the start of that period.
+  fundamental matrix is stored. In the eigenbasis of ``P`` the state is
+  ``v_fix + rho v_rep`` and one period maps ``rho`` to ``mu rho`` exactly
+  (``v_fix`` is the periodic fluidity, ``mu < 1``); at every node ``f`` is
+  ``a0 + a1 rho / (1 + d rho)``. Once ``|rho d|`` is small the integral over
+  any number of later periods is a sum of geometric series (16 terms), so
+  long times cost nothing more. Requested times inside a period are reached
+  by a direct integration from the start of that period.
 
 Status codes per radius: 0 ok, 1 blew up (``f -> inf`` at ``t_blowup``;
 ``f``, ``I``, ``J`` are ``inf`` from then on), 2 step-size failure (``NaN``
@@ -467,6 +470,85 @@ def _run_segment(seg, z, start, length, h, rtol, times, j, tu, outz, K, znew, zt
     return h, st, tb, ns, j + done
 
 
+_TAIL_TERMS = 16
+_TAIL_RHO = 0.05  # |rho| max|d_k| below which the tail series is used (0.05**16 ~ 1e-21)
+
+
+@jit
+def _tail_setup(pm, phi, w_nodes, sig_nodes, c_i, c_j):
+    """Spectral data of the one-period map for the closed-form tail.
+
+    With the fixed points f_fix (attracting) and f_rep of the Moebius map of
+    P, a state z ~ v_fix + rho v_rep (v = (f, 1)) maps to rho mu, mu =
+    lambda_rep / lambda_fix. At node k, f_k(rho) = a0_k + a1_k rho / (1 + d_k rho),
+    so the period integral is I0 + sum_m c_m rho^m and sums over periods are
+    geometric series. Returns (ok, f_fix, f_rep, mu, I0, J0, max|d_k|) and
+    fills c_i, c_j (the coefficients c_m for int f and int sigma f).
+    """
+    p11 = pm[0]
+    p21 = pm[1]
+    p12 = pm[2]
+    p22 = pm[3]
+    dd = p11 - p22
+    disc2 = dd * dd + 4.0 * p12 * p21
+    if not (disc2 > 0.0 and p21 != 0.0 and p12 != 0.0):
+        return False, np.nan, np.nan, 1.0, 0.0, 0.0, 0.0
+    disc = np.sqrt(disc2)
+    if dd >= 0.0:
+        f_fix = (dd + disc) / (2.0 * p21)
+    else:
+        f_fix = 2.0 * p12 / (disc - dd)
+    f_rep = -p12 / (p21 * f_fix)  # product of the roots
+    lam_fix = p21 * f_fix + p22
+    lam_rep = p21 * f_rep + p22
+    if not (f_fix > 0.0 and lam_fix > 0.0 and lam_rep > 0.0 and lam_rep < lam_fix):
+        return False, np.nan, np.nan, 1.0, 0.0, 0.0, 0.0
+    mu = lam_rep / lam_fix
+    img = (p11 * f_fix + p12) / lam_fix
+    if abs(img - f_fix) > 1e-12 * f_fix:
+        return False, np.nan, np.nan, 1.0, 0.0, 0.0, 0.0
+    i0 = 0.0
+    j0 = 0.0
+    dmax = 0.0
+    for m in range(c_i.size):
+        c_i[m] = 0.0
+        c_j[m] = 0.0
+    for k in range(w_nodes.size):
+        u1x = phi[k, 0] * f_fix + phi[k, 2]
+        u1y = phi[k, 1] * f_fix + phi[k, 3]
+        u2x = phi[k, 0] * f_rep + phi[k, 2]
+        u2y = phi[k, 1] * f_rep + phi[k, 3]
+        if not u1y > 0.0:
+            return False, np.nan, np.nan, 1.0, 0.0, 0.0, 0.0
+        a0 = u1x / u1y
+        d = u2y / u1y
+        a1 = (u2x - a0 * u2y) / u1y
+        dmax = max(dmax, abs(d))
+        i0 += w_nodes[k] * a0
+        j0 += w_nodes[k] * sig_nodes[k] * a0
+        term = a1
+        for m in range(c_i.size):
+            c_i[m] += w_nodes[k] * term
+            c_j[m] += w_nodes[k] * sig_nodes[k] * term
+            term *= -d
+    return True, f_fix, f_rep, mu, i0, j0, max(dmax, 1e-300)
+
+
+@jit
+def _tail_sum(rho0, nper, mu, i0, j0, c_i, c_j):
+    """Sums of int f and int sigma f over nper periods from rho0; and rho after them."""
+    lm = np.log(mu)
+    si = nper * i0
+    sj = nper * j0
+    pw = 1.0
+    for m in range(1, c_i.size + 1):
+        pw *= rho0
+        g = np.expm1(m * nper * lm) / np.expm1(m * lm)  # sum_{n<nper} mu^(m n)
+        si += c_i[m - 1] * pw * g
+        sj += c_j[m - 1] * pw * g
+    return si, sj, rho0 * np.exp(nper * lm)
+
+
 @jit
 def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg, f_row, i_row, j_row):
     """Solve at one radius; fill the rows; return (status, t_blowup, n_steps, t_fast)."""
@@ -556,12 +638,17 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
     phi_ready = False
     fast_allowed = fast
     use_fast = False
+    tail_ok = False
     mu = 1.0
     f_fix = np.nan
+    f_rep = np.nan
+    i_per0 = 0.0
+    j_per0 = 0.0
+    dmax = 0.0
+    c_i = np.zeros(_TAIL_TERMS)
+    c_j = np.zeros(_TAIL_TERMS)
     ci = 0.0  # Neumaier compensations of I and J in the fast path
     cj = 0.0
-    converged = False
-    f_prev = np.nan
     smin = q * (s0 - delta)
     smax = q * (s0 + delta)
     c_max = max(abs(1.0 - smin * smin), abs(1.0 - smax * smax))
@@ -619,22 +706,7 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
                 for cc in range(4):
                     pm[cc] = zc[cc]
                 phi_ready = True
-                # attracting fixed point of the Moebius map f -> (p11 f + p12)/(p21 f + p22)
-                p11 = pm[0]
-                p21 = pm[1]
-                p12 = pm[2]
-                p22 = pm[3]
-                dd = p11 - p22
-                disc2 = dd * dd + 4.0 * p12 * p21
-                if disc2 > 0.0 and p21 != 0.0:
-                    disc = np.sqrt(disc2)
-                    if dd >= 0.0:
-                        f_fix = (dd + disc) / (2.0 * p21)
-                    else:
-                        f_fix = 2.0 * p12 / (disc - dd)
-                    den = p21 * f_fix + p22
-                    det = p11 * p22 - p12 * p21
-                    mu = abs(det / (den * den))
+                tail_ok, f_fix, f_rep, mu, i_per0, j_per0, dmax = _tail_setup(pm, phi, w_nodes, sig_nodes, c_i, c_j)
             # validate the quadrature on the period just integrated directly
             ok = True
             qi = 0.0
@@ -681,6 +753,32 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
                 _normalise(zc)
         if j >= nt:
             break
+        if tail_ok:
+            fz = z[0] / z[1]
+            rho0 = (f_fix - fz) / (fz - f_rep)
+            if abs(rho0) * dmax <= _TAIL_RHO:
+                # close to the periodic orbit: every later period in closed form
+                n_target = int(np.ceil((times[j] - t_per0) / period)) - 1
+                nskip = n_target - n
+                if nskip >= 1:
+                    si, sj, rho_n = _tail_sum(rho0, nskip, mu, i_per0, j_per0, c_i, c_j)
+                    tsum = big_i + si
+                    if abs(big_i) >= abs(si):
+                        ci += (big_i - tsum) + si
+                    else:
+                        ci += (si - tsum) + big_i
+                    big_i = tsum
+                    tsum = big_j + sj
+                    if abs(big_j) >= abs(sj):
+                        cj += (big_j - tsum) + sj
+                    else:
+                        cj += (sj - tsum) + big_j
+                    big_j = tsum
+                    z[0] = (f_fix + rho_n * f_rep) / (1.0 + rho_n)
+                    z[1] = 1.0
+                    _normalise(z)
+                    n = n_target
+                    continue
         qi = 0.0
         qj = 0.0
         ok = True
@@ -718,30 +816,6 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
         z[1] = ye
         _normalise(z)
         n += 1
-        f_now = z[0] / z[1]
-        if not converged and f_prev == f_prev and mu < 1.0:
-            step = abs(f_now - f_prev)
-            if step <= 1e-14 * f_now and step * mu / (1.0 - mu) <= 1e-14 * f_now:
-                converged = True
-        f_prev = f_now
-        if converged and j < nt:
-            # the state is the periodic one: add whole periods at once
-            n_target = int(np.ceil((times[j] - t_per0) / period)) - 1
-            skip = n_target - n
-            if skip > 0:
-                tsum = big_i + skip * qi
-                if abs(big_i) >= abs(skip * qi):
-                    ci += (big_i - tsum) + skip * qi
-                else:
-                    ci += (skip * qi - tsum) + big_i
-                big_i = tsum
-                tsum = big_j + skip * qj
-                if abs(big_j) >= abs(skip * qj):
-                    cj += (big_j - tsum) + skip * qj
-                else:
-                    cj += (skip * qj - tsum) + big_j
-                big_j = tsum
-                n = n_target
     return STATUS_OK, np.nan, nsteps, t_fast
 
 

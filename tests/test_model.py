@@ -242,8 +242,9 @@ def test_fast_path_equals_direct_path_random(s0, delta, f_sigma, a, f0, wave, tm
     p = ModelParams(a=a, s0=s0, delta=delta, f_sigma=f_sigma, f0=f0, r_inner=1.0, r_outer=2.0,
                     waveform=wave, modulation_start=tm)
     times = tm + np.array([0.37, 13.1, 60.0, 200.0]) / f_sigma
-    fast = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2)
-    direct = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, fast=False)
+    # rtol 1e-10: the direct path's global error on a sinusoid reaches ~30 rtol over 200 periods
+    fast = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, rtol=1e-10)
+    direct = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, fast=False, rtol=1e-10)
     assert rel(fast.f, direct.f) <= 1e-7
     assert rel(fast.int_f, direct.int_f) <= 1e-7
 

@@ -242,11 +242,12 @@ def test_fast_path_equals_direct_path_random(s0, delta, f_sigma, a, f0, wave, tm
     p = ModelParams(a=a, s0=s0, delta=delta, f_sigma=f_sigma, f0=f0, r_inner=1.0, r_outer=2.0,
                     waveform=wave, modulation_start=tm)
     times = tm + np.array([0.37, 13.1, 60.0, 200.0]) / f_sigma
-    # rtol 1e-10: the direct path's global error on a sinusoid reaches ~30 rtol over 200 periods
-    fast = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, rtol=1e-10)
-    direct = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, fast=False, rtol=1e-10)
-    assert rel(fast.f, direct.f) <= 1e-7
-    assert rel(fast.int_f, direct.int_f) <= 1e-7
+    # rtol is a local tolerance: on a sinusoid the direct path's global error grows
+    # like (number of steps) x rtol (~1e-5 at rtol 1e-8 over 200 periods), hence 1e-12
+    fast = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, rtol=1e-12)
+    direct = simulate(p, times=times, radii=[1.0, 1.7], n_radial=2, fast=False, rtol=1e-12)
+    assert rel(fast.f, direct.f) <= 1e-8
+    assert rel(fast.int_f, direct.int_f) <= 1e-8
 
 
 def test_periodic_fluidity_scales_with_f_sigma():

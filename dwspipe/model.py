@@ -439,6 +439,10 @@ def _as_times(times) -> np.ndarray:
     return np.ascontiguousarray(t)
 
 
+#: up to this many radii the serial kernel is used (no thread-pool start)
+_SERIAL_MAX_RADII = 8
+
+
 def _solve(params: ModelParams, radii: np.ndarray, times: np.ndarray, rtol: float, fast: bool):
     from .kernels import model as km
 
@@ -454,7 +458,8 @@ def _solve(params: ModelParams, radii: np.ndarray, times: np.ndarray, rtol: floa
     xg, wg = np.polynomial.legendre.leggauss(km.N_TIME_NODES)
     xg = np.ascontiguousarray((xg + 1.0) / 2.0)
     wg = np.ascontiguousarray(wg / 2.0)
-    km.solve_radii(
+    kernel = km.solve_radii if nr > _SERIAL_MAX_RADII else km.solve_radii_serial
+    kernel(
         float(params.a),
         qs,
         float(params.s0),

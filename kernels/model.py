@@ -47,7 +47,7 @@ from numba import prange
 
 from ._jit import jit
 
-__all__ = ["solve_radii", "integrate_segment", "STATUS_OK", "STATUS_BLOWUP", "STATUS_FAILED"]
+__all__ = ["solve_radii", "solve_radii_serial", "integrate_segment", "STATUS_OK", "STATUS_BLOWUP", "STATUS_FAILED"]
 
 STATUS_OK = 0
 STATUS_BLOWUP = 1
@@ -831,6 +831,20 @@ def solve_radii(a, qs, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg,
     weights on [0, 1] for the fast path's time quadrature; ``fast`` enables it.
     """
     for r in prange(qs.size):
+        st, tb, ns, tf = _solve_radius(
+            a, qs[r], s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg, f_out[r], i_out[r], j_out[r]
+        )
+        status[r] = st
+        t_blowup[r] = tb
+        n_steps[r] = ns
+        t_fast[r] = tf
+
+
+@jit
+def solve_radii_serial(a, qs, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg, f_out, i_out, j_out, status, t_blowup, n_steps, t_fast):
+    """:func:`solve_radii` on the calling thread (for a handful of radii, where
+    starting the thread pool costs more than the work)."""
+    for r in range(qs.size):
         st, tb, ns, tf = _solve_radius(
             a, qs[r], s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg, f_out[r], i_out[r], j_out[r]
         )

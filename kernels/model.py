@@ -580,13 +580,9 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
     c = a * (1.0 - sig * sig)
     t = 0.0
     j = 0
-    while j < nt or (modulated and t < t_const_end):
-        if j < nt and times[j] <= t_const_end:
-            t_next = times[j]
-        elif modulated and t < t_const_end:
-            t_next = t_const_end
-        else:
-            break
+    while j < nt:
+        # the next requested time, or the modulation start if that comes first
+        t_next = times[j] if times[j] <= t_const_end else t_const_end
         dt = t_next - t
         if dt > 0.0:
             fl = x / y
@@ -605,11 +601,13 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
             x /= m
             y /= m
             t = t_next
-        if j < nt and times[j] <= t:
+        if times[j] <= t:
             f_row[j] = x / y
             i_row[j] = big_i
             j_row[j] = big_j
             j += 1
+        elif t >= t_const_end:
+            break
     if j >= nt:
         return STATUS_OK, np.nan, nsteps, t_fast
 

@@ -108,6 +108,14 @@ def test_blowup_time_constant_stress(f0):
     assert rel(constant_stress_solution(1.0, sigma, f0, 0.0)[2], t_star) <= 1e-15
 
 
+def test_no_blowup_reported_beyond_the_simulated_span():
+    p = PAPER.replace(s0=1.05, modulation_start=100.0)
+    res = simulate(p, times=[0.0, 1.0], radii=[p.r_inner])
+    assert res.status[0] == "ok" and np.isnan(res.t_blowup[0]) and np.isfinite(res.f[1, 0])
+    res = simulate(p, times=[0.0, 1.0, 50.0], radii=[p.r_inner])
+    assert res.status[0] == "fluidised" and rel(res.t_blowup[0], 1 / (1.05**2 - 1)) <= 1e-12
+
+
 def test_blowup_under_modulation_matches_scipy_event():
     p = PAPER.replace(s0=1.05)
     res = simulate(p, times=[0.0, 20.0], radii=[p.r_inner, 30.0], rtol=1e-10)

@@ -118,7 +118,8 @@ def plot_predicted_density(density, *, ax=None, max_windows: int = 8):
 
 
 def plot_model_overview(result, *, reference=None, density=None, axes=None):
-    """The model's figure: profiles, N_c(t), mean strain(t), N_c vs strain, density.
+    """The model's figure: profiles, N_c(t), mean strain(t), N_c vs strain, density,
+    and the reference run's profiles.
 
     Parameters
     ----------
@@ -158,6 +159,10 @@ def plot_model_overview(result, *, reference=None, density=None, axes=None):
         used = 5
     else:
         used = 4
+    if reference is not None and axes.size > used:
+        plot_fluidity_profiles(reference, ax=axes[used])
+        axes[used].set_title("f(r), no modulation")
+        used += 1
     for ax in axes[used:]:
         ax.set_visible(False)
     return axes

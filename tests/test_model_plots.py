@@ -47,7 +47,7 @@ def test_new_axes_and_overview(result):
     ax = plot_creep(result)
     plt.close(ax.figure)
     axes = plot_model_overview(result, reference=result)
-    assert axes.size == 6 and not axes[4].get_visible()
+    assert axes.size == 6 and axes[4].get_title() == "f(r), no modulation" and not axes[5].get_visible()
     plt.close(axes[0].figure)
     with pytest.raises(InputError, match="quantity"):
         plot_creep(result, quantity="speed")

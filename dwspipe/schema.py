@@ -40,6 +40,9 @@ PAIRS: dict[str, str] = {
     "n_spots": "int64",
     "excluded": "bool",  # global decorrelation: contributes no spots
     "missing": "bool",  # a frame of the pair was unreadable (skipped)
+    # analysed boxes whose g_I was undefined in this pair (zero variance), as
+    # flat indices i * nx + j into the box grid; usually empty
+    "undefined_boxes": "object",
 }
 
 #: one row per analysed box (the static observation grid)
@@ -52,6 +55,7 @@ BOXES: dict[str, str] = {
     "y_mm": "float64",
     "r_mm": "float64",
     "area_mm2": "float64",
+    "flat": "int64",  # i * nx + j, the index used by PAIRS.undefined_boxes
 }
 
 #: synthetic ground truth, one row per injected hot spot
@@ -69,11 +73,18 @@ def empty(schema: dict[str, str]) -> pd.DataFrame:
 
 
 def conform(df: pd.DataFrame | dict, schema: dict[str, str]) -> pd.DataFrame:
-    """Order and cast the columns of ``df`` to ``schema`` (extra columns kept at the end)."""
+    """Order and cast the columns of ``df`` to ``schema`` (extra columns kept at the end).
+
+    Rows keep their order; the result has a fresh 0..n-1 index whatever the
+    input's index was.
+    """
     df = pd.DataFrame(df)
+    n = len(df)
     out = {}
     for k, v in schema.items():
-        col = df[k] if k in df else pd.Series(np.full(len(df), np.nan), index=df.index)
-        out[k] = col.astype(v)
-    extra = {k: df[k] for k in df.columns if k not in schema}
-    return pd.DataFrame({**out, **extra}, index=pd.RangeIndex(len(df)))
+        col = df[k].to_numpy() if k in df else np.full(n, np.nan)
+        out[k] = pd.Series(col).astype(v) if v != "object" else pd.Series(list(col), dtype=object)
+    for k in df.columns:
+        if k not in schema:
+            out[k] = pd.Series(df[k].to_numpy())
+    return pd.DataFrame(out, index=pd.RangeIndex(n))

@@ -604,6 +604,7 @@ def predicted_density(
     r_edges,
     t_edges,
     time_scale_s: float = 1.0,
+    r_weights=None,
     n_nodes: int = 8,
     rtol: float = 1e-8,
 ):
@@ -616,7 +617,8 @@ def predicted_density(
         density_per_mm2_s = count / (observed_area_mm2 * observed_time_s)
 
     with ``tau = t_s / time_scale_s`` the dimensionless time,
-    ``observed_area_mm2 = pi (r_max**2 - r_min**2)`` of the clipped annulus and
+    ``observed_area_mm2 = pi (r_max**2 - r_min**2)`` of the clipped annulus
+    (weighted by ``r_weights`` if given) and
     ``observed_time_s`` the window length, i.e. the area- and window-mean of f
     divided by ``time_scale_s``. The predicted count of hot spots is ``C *
     count`` with an unknown constant C: only ratios between annuli and windows
@@ -633,6 +635,12 @@ def predicted_density(
         Increasing window edges in seconds, >= 0 (at least 2).
     time_scale_s : float
         Seconds per dimensionless time unit.
+    r_weights : (array_like, array_like), optional
+        ``(r, w)``: the observed fraction w in [0, 1] of the circle of radius r
+        (e.g. the part of each annulus inside the image and the mask),
+        interpolated linearly (constant beyond the ends). The integrals and
+        the area then carry the weight: ``count = 2 pi int int f w r dr dt``,
+        ``observed_area_mm2 = 2 pi int w r dr``. Default: w = 1.
     n_nodes : int
         Gauss-Legendre nodes per annulus (and per side of R0 sqrt(s0) if it
         falls inside).
@@ -656,6 +664,15 @@ def predicted_density(
     if t_edges[0] < 0:
         raise InputError(f"t_edges must be >= 0, got {t_edges[0]}")
     time_scale_s = _number(time_scale_s, "time_scale_s", minimum=0.0, strict=True)
+    if r_weights is not None:
+        try:
+            wr, ww = (np.asarray(v, dtype=float).reshape(-1) for v in r_weights)
+        except (TypeError, ValueError):
+            raise InputError("r_weights must be a pair of arrays (r, w)") from None
+        if wr.size == 0 or wr.size != ww.size or np.any(np.diff(wr) <= 0):
+            raise InputError("r_weights: r must be increasing and as long as w (at least 1 value)")
+        if not (np.all(np.isfinite(ww)) and np.all(ww >= 0) and np.all(ww <= 1)):
+            raise InputError("r_weights: w must lie in [0, 1]")
     x, w = np.polynomial.legendre.leggauss(int(n_nodes))
     rc = params.r_critical
     radii, weights, owner = [], [], []
@@ -672,17 +689,22 @@ def predicted_density(
     n_ann = r_edges.size - 1
     n_win = t_edges.size - 1
     counts = np.full((n_win, n_ann), np.nan)
+    area = np.zeros(n_ann)
     if radii:
         radii = np.concatenate(radii)
         weights = np.concatenate(weights)
         owner = np.concatenate(owner)
+        if r_weights is not None:
+            weights = weights * np.interp(radii, wr, ww)
         res = simulate(params, times=t_edges / time_scale_s, radii=radii, rtol=rtol)
         with np.errstate(invalid="ignore"):
             dI = np.diff(res.int_f, axis=0)  # (n_win, n_nodes_total)
             contrib = dI * (weights * radii)[None, :] * 2.0 * np.pi
         for k in np.unique(owner):
             counts[:, k] = contrib[:, owner == k].sum(axis=1)
-    area = np.pi * (hi_c**2 - lo_c**2)
+            area[k] = 2.0 * np.pi * np.sum((weights * radii)[owner == k])
+    if r_weights is None:
+        area = np.pi * (hi_c**2 - lo_c**2)  # exact (the quadrature of r dr is exact too)
     dt = np.diff(t_edges)
     with np.errstate(invalid="ignore", divide="ignore"):
         dens = counts / (area[None, :] * dt[:, None])

@@ -380,6 +380,25 @@ def test_predicted_density_sums_to_nc():
     assert np.all(np.diff(late) < 0)
 
 
+def test_predicted_density_observed_fraction():
+    p = PAPER
+    r_edges = [12.7, 20.0, 35.0, 50.0]
+    t_edges = [0.0, 1000.0, 4000.0]
+    full = predicted_density(p, r_edges=r_edges, t_edges=t_edges)
+    half = predicted_density(p, r_edges=r_edges, t_edges=t_edges, r_weights=([0.0], [0.5]))
+    assert rel(half.observed_area_mm2, 0.5 * full.observed_area_mm2) <= 1e-12
+    assert rel(half["count"], 0.5 * full["count"]) <= 1e-12
+    assert rel(half.density_per_mm2_s, full.density_per_mm2_s) <= 1e-12
+    # only the outer half of the middle annulus observed: its density is that of [27.5, 35]
+    w = ([27.4999, 27.5001], [0.0, 1.0])
+    part = predicted_density(p, r_edges=r_edges, t_edges=t_edges, r_weights=w, n_nodes=64)
+    outer = predicted_density(p, r_edges=[27.5, 35.0], t_edges=t_edges, n_nodes=64)
+    got = part[part.r_min_mm == 20.0].density_per_mm2_s.to_numpy()
+    assert rel(got, outer.density_per_mm2_s.to_numpy()) <= 1e-3
+    with pytest.raises(InputError, match="r_weights"):
+        predicted_density(p, r_edges=r_edges, t_edges=t_edges, r_weights=([1.0, 2.0], [0.5, 1.5]))
+
+
 def test_predicted_density_rejects_bad_edges():
     with pytest.raises(InputError, match="r_edges"):
         predicted_density(PAPER, r_edges=[20.0], t_edges=[0.0, 1.0])

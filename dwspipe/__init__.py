@@ -21,6 +21,8 @@ _LAZY = {
     "FrameSequence": "frames",
     "synthesize": "synth",
     "radial_density": "density",
+    "cumulative_counts": "density",
+    "read_mechanics": "mechanics",
     "compare": "compare",
     "simulate": "model",
     "ModelParams": "model",

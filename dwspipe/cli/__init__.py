@@ -22,6 +22,9 @@ from ..errors import DwspipeWarning, InputError
 #: command modules, in the order ``--help`` lists them
 COMMANDS = (
     "process",
+    "density",
+    "curves",
+    "show-map",
 )
 
 

@@ -134,7 +134,7 @@ def observation_grid(scene: Scene, frame_shape: tuple[int, int]) -> pd.DataFrame
     box = scene.analysis.box_px
     mask = None
     if scene.analysis.mask:
-        from .process import _read_mask
+        from .pipeline import _read_mask
 
         mask = _read_mask(scene.analysis.mask)
     active = analysed_boxes(tuple(frame_shape), box, mask=mask, scene=scene)

@@ -22,14 +22,14 @@ def run(args: argparse.Namespace) -> int:
     import sys
 
     from ..plots import check_plot_path, plot_gi_map, save_figure
-    from ..process import pair_map
+    from ..pipeline import pair_map
 
     check_plot_path(args.plot)
     overrides = scene_overrides(args)
     gI, labels, spots, analysed = pair_map(args.frames, args.frame, args.scene, **overrides)
     box = overrides.get("box_px")
     if box is None:
-        from ..process import resolve_scene
+        from ..pipeline import resolve_scene
 
         scene, _ = resolve_scene(args.frames, args.scene, overrides)
         box = scene.analysis.box_px

@@ -208,13 +208,18 @@ def _counts_per_pair(spots, p: pd.DataFrame, usable: np.ndarray) -> tuple[np.nda
     return idx, usable[idx]
 
 
-def _undefined_loss(p: pd.DataFrame, lookup_flat: pd.Index, box_bin: np.ndarray, box_area: np.ndarray, n_bins: int) -> np.ndarray:
-    """Area (mm²) lost per pair and bin to undefined boxes, shape (n_pairs, n_bins)."""
-    loss = np.zeros((len(p), max(n_bins, 1)))
+def _valid_area(p: pd.DataFrame, lookup_flat: pd.Index, box_bin: np.ndarray, box_area: np.ndarray, n_bins: int) -> np.ndarray:
+    """Valid area (mm²) per pair and bin: the bin's boxes minus the pair's
+    undefined ones, shape (n_pairs, n_bins). Exactly 0 when all are undefined."""
+    inside = box_bin >= 0
+    static = np.bincount(box_bin[inside], weights=box_area[inside], minlength=n_bins)
+    n_static = np.bincount(box_bin[inside], minlength=n_bins)
+    loss = np.zeros((len(p), n_bins))
+    n_loss = np.zeros((len(p), n_bins), dtype=np.int64)
     lists = p["undefined_boxes"].to_numpy(object)
     lengths = np.fromiter((0 if v is None else len(v) for v in lists), dtype=np.int64, count=len(lists))
     if lengths.sum() == 0:
-        return loss[:, :n_bins]
+        return np.broadcast_to(static, (len(p), n_bins)).copy()
     flat = np.concatenate([np.asarray(v, dtype=np.int64) for v in lists if v is not None and len(v)])
     rows = np.repeat(np.arange(len(p)), lengths)
     b = lookup_flat.get_indexer(flat)
@@ -223,10 +228,14 @@ def _undefined_loss(p: pd.DataFrame, lookup_flat: pd.Index, box_bin: np.ndarray,
             f"pairs: undefined box {int(flat[b < 0][0])} (frame {int(p['frame'].iloc[rows[b < 0][0]])}) "
             "is not an analysed box of the box table"
         )
+    if np.unique(np.stack([rows, flat]), axis=1).shape[1] != len(flat):
+        raise InputError("pairs: an undefined_boxes list names the same box twice")
     bins = box_bin[b]
     ok = bins >= 0
     np.add.at(loss, (rows[ok], bins[ok]), box_area[b][ok])
-    return loss[:, :n_bins]
+    np.add.at(n_loss, (rows[ok], bins[ok]), 1)
+    # subtracting sums can leave round-off; a bin whose boxes are all undefined is exactly empty
+    return np.where(n_loss == n_static[None, :], 0.0, static[None, :] - loss)
 
 
 def _edges(lo: float, hi: float, width: float) -> np.ndarray:
@@ -383,8 +392,7 @@ def radial_density(
     # observed area x time per (window, annulus)
     box_bin = _bin(box_r, r_edges)
     static = np.bincount(box_bin[box_bin >= 0], weights=box_area[box_bin >= 0], minlength=n_ann)
-    loss = _undefined_loss(p, pd.Index(bx["flat"].to_numpy(np.int64)), box_bin, box_area, n_ann)
-    valid = static[None, :] - loss  # (pairs, annuli)
+    valid = _valid_area(p, pd.Index(bx["flat"].to_numpy(np.int64)), box_bin, box_area, n_ann)  # (pairs, annuli)
     area_time = np.zeros((n_win, n_ann))
     time = np.zeros(n_win)
     npairs = np.zeros(n_win, dtype=np.int64)
@@ -498,8 +506,8 @@ def cumulative_counts(
     if bx is not None and len(bx) and np.all(np.isfinite(bx["area_mm2"].to_numpy(np.float64))):
         box_area = bx["area_mm2"].to_numpy(np.float64)
         zero = np.zeros(len(bx), dtype=np.int64)
-        loss = _undefined_loss(p, pd.Index(bx["flat"].to_numpy(np.int64)), zero, box_area, 1)[:, 0]
-        area = np.where(usable, box_area.sum() - loss, 0.0)
+        valid = _valid_area(p, pd.Index(bx["flat"].to_numpy(np.int64)), zero, box_area, 1)[:, 0]
+        area = np.where(usable, valid, 0.0)
     else:
         area = np.full(len(p), np.nan)
     with np.errstate(divide="ignore", invalid="ignore"):

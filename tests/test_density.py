@@ -334,6 +334,8 @@ def test_matches_naive(n_pairs, n_boxes, n_spots, annulus, window_frac, seed):
     n_a, n_w = d["annulus"].max() + 1, d["window"].max() + 1
     r_edges = np.append(np.sort(d["r_min_mm"].unique()), 12.5)
     w_edges = 5.0 + window * np.arange(n_w + 1)
+    # radial_density treats times within 1e-9 window of an edge as on it (round-off in t / window)
+    w_edges[-1] = max(w_edges[-1], t[-1]) if t[-1] - w_edges[-1] < 1e-9 * window else w_edges[-1]
     count, at, time = naive_density(spots, pairs, boxes, r_edges, w_edges)
     got_at = (d["observed_area_mm2"] * d["observed_time_s"]).to_numpy().reshape(n_w, n_a)
     np.testing.assert_array_equal(d["count"].to_numpy().reshape(n_w, n_a), count)

@@ -261,24 +261,25 @@ def _bin(values: np.ndarray, edges: np.ndarray, *, tol: float = 0.0) -> np.ndarr
 
 
 def _density_options(scene: Scene | None, annulus_mm, window_s, start_s) -> tuple[float, float, float]:
-    d = scene.density if scene is not None else None
-    annulus_mm = d.annulus_mm if annulus_mm is None and d is not None else (5.0 if annulus_mm is None else annulus_mm)
-    window_s = d.window_s if window_s is None and d is not None else (5000.0 if window_s is None else window_s)
-    start_s = d.start_s if start_s is None and d is not None else (0.0 if start_s is None else start_s)
-    for name, v in (("annulus_mm", annulus_mm), ("window_s", window_s)):
+    """The three binning options: arguments over the scene's ``[density]`` over its defaults."""
+    from .scene import DensityOptions
+
+    d = scene.density if scene is not None else DensityOptions()
+    values = {
+        "annulus_mm": d.annulus_mm if annulus_mm is None else annulus_mm,
+        "window_s": d.window_s if window_s is None else window_s,
+        "start_s": d.start_s if start_s is None else start_s,
+    }
+    out = {}
+    for name, v in values.items():
         try:
             v = float(v)
         except (TypeError, ValueError):
             raise InputError(f"{name}: must be a number, got {v!r}") from None
-        if not (math.isfinite(v) and v > 0):
-            raise InputError(f"{name}: must be a positive number, got {v!r}")
-    try:
-        start_s = float(start_s)
-    except (TypeError, ValueError):
-        raise InputError(f"start_s: must be a number, got {start_s!r}") from None
-    if not math.isfinite(start_s):
-        raise InputError(f"start_s: must be finite, got {start_s!r}")
-    return float(annulus_mm), float(window_s), start_s
+        if not math.isfinite(v) or (name != "start_s" and v <= 0):
+            raise InputError(f"{name}: must be a {'finite' if name == 'start_s' else 'positive'} number, got {v!r}")
+        out[name] = v
+    return out["annulus_mm"], out["window_s"], out["start_s"]
 
 
 def radial_density(
@@ -344,7 +345,7 @@ def radial_density(
     spots = _require(spots, _SPOT_COLUMNS, "spots")
     p = _pairs_table(pairs)
     scene = scene_of(scene, spots, pairs)
-    if scene is None or not scene.has_geometry:
+    if scene is None or not scene.has_geometry or _provenance(spots, pairs).get("has_scene") is False:
         raise InputError(
             "spots: the run has no scene geometry (center_px and pixel_size_um), so radii are unknown; "
             "re-run `dwspipe process` with a scene"

@@ -373,3 +373,11 @@ def test_cumulative_counts_sorted_by_time(case):
     c1 = cumulative_counts(spots, pairs.iloc[::-1], scene, boxes=boxes)
     c2 = cumulative_counts(spots, pairs, scene, boxes=boxes)
     pd.testing.assert_frame_equal(c1, c2)
+
+
+def test_run_without_scene_is_refused_even_with_a_scene_now(case):
+    spots, pairs, boxes, scene = case
+    spots = spots.copy()
+    spots.attrs["dwspipe"] = {"has_scene": False, "scene": Scene().validated().to_dict()}
+    with pytest.raises(InputError, match="no scene geometry"):
+        radial_density(spots, pairs, scene, boxes=boxes, annulus_mm=5, window_s=30)

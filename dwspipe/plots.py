@@ -35,7 +35,7 @@ def _new_axes(ax, figsize=(6.4, 4.8)):
     from matplotlib.figure import Figure
 
     # a bare Figure (no pyplot state): nothing global is created or shown
-    fig = Figure(figsize=figsize, dpi=100)
+    fig = Figure(figsize=figsize, dpi=100, layout="constrained")
     return fig.add_subplot(1, 1, 1)
 
 

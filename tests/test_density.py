@@ -381,3 +381,22 @@ def test_run_without_scene_is_refused_even_with_a_scene_now(case):
     spots.attrs["dwspipe"] = {"has_scene": False, "scene": Scene().validated().to_dict()}
     with pytest.raises(InputError, match="no scene geometry"):
         radial_density(spots, pairs, scene, boxes=boxes, annulus_mm=5, window_s=30)
+
+
+def test_rebuilt_grid_applies_the_mask(tmp_path):
+    import cv2
+
+    from dwspipe.geometry import analysed_boxes
+
+    shape = (48, 64)
+    mask = np.zeros(shape, np.uint8)
+    mask[:, :40] = 255
+    mask[10:20, 8:12] = 0  # knocks out the boxes that touch it
+    cv2.imwrite(str(tmp_path / "mask.png"), mask)
+    scene = make_scene(pixel_size_um=250.0, center_px=(0.0, 0.0), r_inner_mm=1.0, r_outer_mm=15.0, box_px=4,
+                       mask=str(tmp_path / "mask.png"))
+    grid = observation_grid(scene, shape)
+    active = analysed_boxes(shape, 4, mask=mask, scene=scene)
+    assert sorted(grid["flat"]) == sorted(np.flatnonzero(active.ravel()))
+    assert not active[:, 10:].any() and not active[2:5, 2:3].any()
+    np.testing.assert_allclose(grid["area_mm2"], 1.0)

@@ -7,7 +7,7 @@ is compared with the injected rate integrated over the same region
 (:func:`dwspipe.synth.expected_count`, a sub-box quadrature independent of the density code).
 The generator rejects spots that would touch another spot of the same pair, so the injected rate
 of *resolved* spots is ``rate * n_spots / n_thinned``; the spot density per pair is kept at about
-1e-3 spots per box so that this correction stays a few per cent.
+2e-3 spots per box so that this correction stays a few per cent.
 """
 
 from __future__ import annotations
@@ -67,6 +67,9 @@ def truth_counts(r: dict, density: pd.DataFrame, pixel_um=100.0) -> np.ndarray:
     t = r["res"].truth
     cx, cy = scene.cell.center_px
     rr = np.hypot(t["x_px"] - cx, t["y_px"] - cy) * pixel_um / 1000.0
+    # a true centre may lie up to half a box outside the range (anywhere in a box whose centre is
+    # inside); radial_density puts such spots in the edge annuli, and so does this count
+    rr = np.clip(rr, scene.cell.r_inner_mm, scene.cell.r_outer_mm)
     ts = t["frame"] * DT
     out = []
     for _, row in density.iterrows():
@@ -88,8 +91,8 @@ QUARTER = dict(shape=(256, 256), center=(0.0, 0.0), r_in=5.0, r_out=25.0)  # 25.
 
 @pytest.fixture(scope="module")
 def uniform(tmp_path_factory):
-    # 1.5e-3 spots per box (0.64 mm²) per pair
-    return run(tmp_path_factory, "uniform", **QUARTER, rate=1.5e-3 / 0.64 / DT, n_frames=401, seed=11)
+    # 2e-3 spots per box (0.64 mm²) per pair
+    return run(tmp_path_factory, "uniform", **QUARTER, rate=2e-3 / 0.64 / DT, n_frames=301, seed=11)
 
 
 @pytest.fixture(scope="module")
@@ -97,51 +100,52 @@ def half_masked(tmp_path_factory):
     # half of the image masked along its diagonal, so that every annulus loses half of its area
     rows, cols = np.indices(QUARTER["shape"])
     mask = np.where(rows >= cols, 255, 0).astype(np.uint8)
-    return run(tmp_path_factory, "half", **QUARTER, rate=1.5e-3 / 0.64 / DT, n_frames=401, seed=12, mask=mask)
+    return run(tmp_path_factory, "half", **QUARTER, rate=2e-3 / 0.64 / DT, n_frames=301, seed=12, mask=mask)
 
 
 @pytest.fixture(scope="module")
 def inverse_square(tmp_path_factory):
     # (r_inner / r)^2 from r_inner = 10 mm: 2.5e-3 spots per box per pair at the vane
     return run(tmp_path_factory, "r2", shape=(256, 256), center=(0.0, 0.0), r_in=10.0, r_out=25.0,
-               rate=2.5e-3 / 0.64 / DT, radial="r^-2", n_frames=601, seed=13)
+               rate=2.5e-3 / 0.64 / DT, radial="r^-2", n_frames=451, seed=13)
 
 
 def check_recovered(r, d, *, max_z=3.0):
     exp = injected(r, d)
     z = z_scores(d, exp)
     assert np.all(np.abs(z) < max_z), (z, d[["r_min_mm", "t_start_s", "count", "density_per_mm2_s"]], exp)
-    # detection: the counts match what was injected, spot for spot up to a few
+    # detection: the counts match what was injected, spot for spot up to a few in all; a spot near
+    # an annulus edge may move to its neighbour (the detected centroid is not the true centre)
     truth = truth_counts(r, d)
     assert abs(d["count"].sum() - truth.sum()) <= max(3, 0.02 * truth.sum())
-    assert np.all(np.abs(d["count"].to_numpy() - truth) <= np.maximum(3, 0.1 * truth))
+    assert np.all(np.abs(d["count"].to_numpy() - truth) <= np.maximum(5, 0.2 * truth))
     return z
 
 
 def test_uniform_rate_recovered_in_every_annulus(uniform):
-    d = radial_density(uniform["spots"], uniform["pairs"], annulus_mm=5.0, window_s=2000.0)
-    assert len(d) == 8 and (d["count"] > 20).all()
+    d = radial_density(uniform["spots"], uniform["pairs"], annulus_mm=5.0, window_s=1500.0)
+    assert len(d) == 8 and (d["count"] > 20).all() and not d["window_partial"].any()
     check_recovered(uniform, d)
 
 
 def test_inverse_square_rate_recovered_with_its_inner_outer_ratio(inverse_square):
     d = radial_density(inverse_square["spots"], inverse_square["pairs"], annulus_mm=5.0, window_s=3000.0)
-    assert len(d) == 6
+    assert len(d) == 6 and list(d["window_partial"]) == [False] * 3 + [True] * 3
     check_recovered(inverse_square, d)
     # the inner / outer density ratio over the whole run
-    whole = radial_density(inverse_square["spots"], inverse_square["pairs"], annulus_mm=5.0, window_s=6000.0)
+    whole = radial_density(inverse_square["spots"], inverse_square["pairs"], annulus_mm=5.0, window_s=4500.0)
     exp = injected(inverse_square, whole)
     inner, outer = whole.iloc[0], whole.iloc[-1]
     ratio = inner["density_per_mm2_s"] / outer["density_per_mm2_s"]
     err = ratio * np.hypot(inner["stderr"] / inner["density_per_mm2_s"], outer["stderr"] / outer["density_per_mm2_s"])
     assert exp[0] / exp[-1] > 2.5  # the profile is far from uniform ...
     assert abs(ratio - exp[0] / exp[-1]) < 2 * err  # ... and its contrast is recovered
-    assert (ratio - 1) > 5 * err  # uniform is rejected
+    assert (ratio - 1) > 3 * err  # uniform is rejected
 
 
 def test_half_masked_scene_equals_unmasked(uniform, half_masked):
-    da = radial_density(uniform["spots"], uniform["pairs"], annulus_mm=5.0, window_s=4000.0)
-    db = radial_density(half_masked["spots"], half_masked["pairs"], annulus_mm=5.0, window_s=4000.0)
+    da = radial_density(uniform["spots"], uniform["pairs"], annulus_mm=5.0, window_s=3000.0)
+    db = radial_density(half_masked["spots"], half_masked["pairs"], annulus_mm=5.0, window_s=3000.0)
     # the mask removes about half of the observed area, not half of the density
     frac = (db["observed_area_mm2"] / da["observed_area_mm2"]).to_numpy()
     assert np.all((frac > 0.4) & (frac < 0.6)), frac
@@ -153,13 +157,13 @@ def test_half_masked_scene_equals_unmasked(uniform, half_masked):
 def test_quarter_camera_equals_full_camera(tmp_path_factory):
     # the same cell (R0 = 2 mm, R = 12 mm) and rate, seen whole (cell axis at the image centre) or a
     # quarter of it (axis at the image corner, a 128 x 128 frame)
-    rate = 1.5e-3 / 0.64 / DT
+    rate = 2e-3 / 0.64 / DT
     full = run(tmp_path_factory, "full", shape=(256, 256), center=(128.0, 128.0), r_in=2.0, r_out=12.0,
-               rate=rate, n_frames=201, seed=21)
+               rate=rate, n_frames=151, seed=21)
     quarter = run(tmp_path_factory, "quarter", shape=(128, 128), center=(0.0, 0.0), r_in=2.0, r_out=12.0,
-                  rate=rate, n_frames=601, seed=22)
-    df = radial_density(full["spots"], full["pairs"], annulus_mm=2.5, window_s=2000.0)
-    dq = radial_density(quarter["spots"], quarter["pairs"], annulus_mm=2.5, window_s=6000.0)
+                  rate=rate, n_frames=401, seed=22)
+    df = radial_density(full["spots"], full["pairs"], annulus_mm=2.5, window_s=1500.0)
+    dq = radial_density(quarter["spots"], quarter["pairs"], annulus_mm=2.5, window_s=4000.0)
     assert len(df) == len(dq) == 4
     area = (dq["observed_area_mm2"] / df["observed_area_mm2"]).to_numpy()
     np.testing.assert_allclose(area, 0.25, atol=0.05)

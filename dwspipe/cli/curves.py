@@ -32,6 +32,8 @@ def fits_path(out: Path) -> Path:
 def run(args: argparse.Namespace) -> int:
     import sys
 
+    import numpy as np
+
     from ..io import check_writable, provenance, write_parquet
     from ..mechanics import curves, read_mechanics
     from ..plots import check_plot_path, plot_curves, plot_nc_vs_strain, save_figure
@@ -77,8 +79,13 @@ def run(args: argparse.Namespace) -> int:
             plot_nc_vs_strain(curve, fits, ax=ax2, ylabel=info["ylabel"])
         save_figure(fig, args.plot)
     if not args.quiet:
-        print(f"N_c = {int(curve['n_c'].iloc[-1])} hot spots over {len(curve)} pairs; norm σ0/S = {info['norm']:.6g}")
-        for _, f in fits.iterrows():
+        s_text = f"{info['area_mm2']:.6g} mm²" if np.isfinite(info["area_mm2"]) else "unknown (no pixel size)"
+        sigma = f"{info['sigma0_pa']:g} Pa" if info["sigma0_pa"] is not None else "unknown (no [protocol] sigma0_pa)"
+        print(f"N_c = {int(curve['n_c'].iloc[-1])} hot spots over {len(curve)} pairs; "
+              f"observed area S = {s_text}; sigma0 = {sigma}")
+        if log is None:
+            print("no mechanical log (--mechanics or [mechanics] file): no strain, no fits")
+        for _, f in fits.iterrows() if log is not None else ():
             print(
                 f"{f['regime']:>6} (t {f['t_from_s']:g}–{f['t_to_s']:g} s, {f['n_points']} points): "
                 f"dN_c/dγ = {f['slope']:.6g} ± {f['slope_stderr']:.3g}, "

@@ -23,6 +23,9 @@ from ..errors import DwspipeWarning, InputError
 COMMANDS = (
     "process",
     "synth",
+    "density",
+    "curves",
+    "show-map",
     "simulate",
 )
 

@@ -54,14 +54,14 @@ def _format_warning(message, category, filename, lineno, line=None):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "_run", None) is None:
-        parser.print_help(sys.stderr)
-        return 2
     old = warnings.formatwarning
     warnings.formatwarning = _format_warning
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "_run", None) is None:
+            parser.print_help(sys.stderr)
+            return 2
         with warnings.catch_warnings():
             warnings.simplefilter("always", DwspipeWarning)
             return int(args._run(args) or 0)

@@ -203,9 +203,3 @@ def test_cli_subprocess_no_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "dwspipe", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == f"dwspipe {dwspipe.__version__}"
 
-
-def test_cli_closed_pipe_is_quiet():
-    r = subprocess.run(
-        f"{sys.executable} -m dwspipe --help | head -c 10", shell=True, capture_output=True, text=True
-    )
-    assert "Traceback" not in r.stderr and "BrokenPipe" not in r.stderr

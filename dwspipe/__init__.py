@@ -26,6 +26,8 @@ _LAZY = {
     "FrameSequence": "frames",
     "synthesize": "synth",
     "radial_density": "density",
+    "cumulative_counts": "density",
+    "read_mechanics": "mechanics",
     "compare": "comparison",
     "simulate": "model",
     "ModelParams": "model",

@@ -202,3 +202,4 @@ def test_cli_subprocess_no_traceback(tmp_path):
     assert r.stderr.strip().count("\n") == 0 and "Traceback" not in r.stderr
     r = subprocess.run([sys.executable, "-m", "dwspipe", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == f"dwspipe {dwspipe.__version__}"
+

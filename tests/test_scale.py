@@ -188,7 +188,7 @@ def test_cli_bad_frame_error_and_skip(tmp_path, rng, capsys):
     paths = make_sequence(tmp_path / "f", rng)
     truncate(paths[13])
     out = tmp_path / "o.parquet"
-    rc = main(["process", str(tmp_path / "f"), "--out", str(out), "--quiet", "--chunk-pairs", "4"])
+    rc = main(["process", str(tmp_path / "f"), "--out", str(out), "--quiet", "--chunk-pairs", "4", "--prefetch", "0"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "f13.tif" in err[0] and "--skip-bad-frames --resume" in err[0]
     assert not out.exists() and sidecar_path(out).is_dir()
@@ -207,6 +207,15 @@ def test_cli_bad_frame_error_and_skip(tmp_path, rng, capsys):
         assert main(["process", str(tmp_path / "f"), "--out", str(out2), "--quiet", "--skip-bad-frames"]) == 0
     capsys.readouterr()
     assert_tables_equal(read_tables(out), read_tables(out2))
+
+
+def test_cli_rejects_bad_run_options(seqdir, tmp_path, capsys):
+    for argv, word in ((["--chunk-pairs", "0"], "--chunk-pairs"), (["--prefetch", "-1"], "--prefetch"),
+                       (["--workers", "0"], "--workers")):
+        assert main(["process", str(seqdir), "--out", str(tmp_path / "o.parquet"), "--quiet", *argv]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and word in err[0]
+    assert [p.name for p in tmp_path.iterdir()] == ["frames"]
 
 
 def test_failure_before_any_chunk_leaves_no_sidecar(tmp_path, rng, capsys):

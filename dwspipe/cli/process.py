@@ -25,6 +25,10 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="mark the two pairs touching an unreadable frame as missing and go on (default: stop with an error)",
     )
     g.add_argument("--chunk-pairs", type=int, help="pairs per checkpointed chunk (default 256; on a cluster, fewer)")
+    g.add_argument(
+        "--prefetch", type=int, default=4, metavar="N",
+        help="frames decoded ahead by a reader thread (default 4; 0 reads inline)",
+    )
     d = p.add_argument_group("distributed (needs: pip install \"dwspipe[distributed]\")")
     x = d.add_mutually_exclusive_group()
     x.add_argument("--scheduler", metavar="ADDRESS", help="run the chunks on this Dask scheduler (tcp://HOST:PORT)")
@@ -56,6 +60,8 @@ def check_run_arguments(args: argparse.Namespace) -> None:
 
     if args.chunk_pairs is not None and args.chunk_pairs < 1:
         raise InputError(f"--chunk-pairs: must be >= 1, got {args.chunk_pairs}")
+    if args.prefetch < 0:
+        raise InputError(f"--prefetch: must be >= 0, got {args.prefetch}")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")
     if getattr(args, "maps", None) is not None and (args.scheduler or args.workers):
@@ -109,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             chunk_pairs=args.chunk_pairs,
             maps=args.maps,
             progress=not args.quiet,
+            prefetch=args.prefetch,
             log=log,
             provenance={"argv": sys.argv[1:]},
             **scene_overrides(args),

@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
                         client=client,
                         chunk_pairs=args.chunk_pairs,
                         progress=not args.quiet,
+                        prefetch=args.prefetch,
                         log=lambda m, name=name: log(f"{name}: {m}"),
                         provenance={"argv": sys.argv[1:], "experiment": str(exp)},
                         **overrides,

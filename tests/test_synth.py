@@ -427,7 +427,7 @@ def test_scene_mask_and_truth_files(tmp_path):
     m = cv2.imread(sc.analysis.mask, cv2.IMREAD_UNCHANGED)
     np.testing.assert_array_equal(m != 0, mask != 0)
     truth = read_parquet(out / "truth.parquet")
-    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm"]
+    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm", "x_obs_px", "y_obs_px", "observed_fraction"]
     assert dict(truth.dtypes.astype(str))["frame"] == "int64"
     pd.testing.assert_frame_equal(truth, res.truth)
     region = AnalysedRegion.from_scene((256, 256), sc, mask=m)
@@ -457,7 +457,7 @@ def test_empty_truth_keeps_the_schema(tmp_path):
     res = synthesize(tmp_path / "s", n_frames=3, shape=(32, 32), seed=1)
     truth = read_parquet(res.truth_path)
     assert len(truth) == 0
-    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm"]
+    assert list(truth.columns) == [*TRUTH, "t_s", "t_event_s", "r_mm", "x_obs_px", "y_obs_px", "observed_fraction"]
     assert truth["frame"].dtype == np.int64 and truth["x_px"].dtype == np.float64
 
 
@@ -523,13 +523,10 @@ def test_bad_input(tmp_path, kwargs, match):
 
 
 @pytest.fixture
-def cli(monkeypatch):
+def cli():
     import dwspipe.cli as cli_mod
 
     assert "synth" in cli_mod.COMMANDS
-    # build the parser with this command only, so that the test does not depend
-    # on the other commands' modules being present on this branch
-    monkeypatch.setattr(cli_mod, "COMMANDS", ("synth",))
     return cli_mod.main
 
 
@@ -588,6 +585,20 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path, cli, capsys, argv):
     assert err.startswith("dwspipe: error:") and "\n" not in err and "Traceback" not in err
     assert not (tmp_path / "o").exists()
     assert [p for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+def test_python_m_dwspipe_synth(tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "o"
+    r = subprocess.run([sys.executable, "-m", "dwspipe", "synth", str(out), "--frames", "2", "--shape", "32", "32",
+                        "--seed", "1"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert (out / "truth.parquet").is_file()
+    r = subprocess.run([sys.executable, "-m", "dwspipe", "synth", str(out), "--frames", "2", "--shape", "32", "32",
+                        "--seed", "1"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stderr.count("\n") == 1
 
 
 def test_cli_refuses_a_non_empty_out_dir(tmp_path, cli, capsys):

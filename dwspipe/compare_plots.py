@@ -152,7 +152,9 @@ def plot_nc_strain(curves: pd.DataFrame, slopes: pd.DataFrame | None = None, *, 
     sm = curves["strain_measured"].to_numpy(dtype=np.float64)
     has_meas = bool(np.isfinite(sm).any())
     x_meas = sm if has_meas else curves["strain_model"].to_numpy(dtype=np.float64)
-    ax.plot(x_meas, curves["nc_measured"], ".", ms=3, label="measured" + ("" if has_meas else " (against model strain)"))
+    ax.plot(
+        x_meas, curves["nc_measured"], ".", ms=3, label="measured" + ("" if has_meas else " (against model strain)")
+    )
     ax.plot(curves["strain_model"], curves["nc_model"], "-", label="model (fitted C)")
     if slopes is not None and len(slopes):
         text = []

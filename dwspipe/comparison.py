@@ -62,6 +62,10 @@ __all__ = [
     "nc_curves",
     "FITTABLE",
     "COMPARE_COLUMNS",
+    "parse_fit",
+    "run_comparison",
+    "side_by_side_slopes",
+    "mechanics_strain",
 ]
 
 #: the columns of the per-(annulus, window) comparison table
@@ -422,11 +426,15 @@ def compare(
         resid = np.where(used, (counts_raw - mu_all) / np.sqrt(mu_all), np.nan)
         model_dens = np.where(observed, mu_all / exposure, np.nan)
         model_se = np.where(observed, np.sqrt(mu_all) / exposure, np.nan)
-    meas = d["density_per_mm2_s"].to_numpy(dtype=np.float64) if "density_per_mm2_s" in d else np.where(
-        observed, counts_raw / exposure, np.nan
+    meas = (
+        d["density_per_mm2_s"].to_numpy(dtype=np.float64)
+        if "density_per_mm2_s" in d
+        else np.where(observed, counts_raw / exposure, np.nan)
     )
-    meas_se = d["stderr"].to_numpy(dtype=np.float64) if "stderr" in d else np.where(
-        observed, np.sqrt(counts_raw) / exposure, np.nan
+    meas_se = (
+        d["stderr"].to_numpy(dtype=np.float64)
+        if "stderr" in d
+        else np.where(observed, np.sqrt(counts_raw) / exposure, np.nan)
     )
     table = pd.DataFrame(
         {
@@ -577,9 +585,9 @@ def _observed_unit_counts(int_f, radii_mm, times_s, boxes, pairs, density, time_
         iw = w_of[(round(r.t_start_s, 12), round(r.t_end_s, 12))]
         c, e = counts[ia, iw], expo[ia, iw]
         rows.append((r.r_min_mm, r.r_max_mm, r.t_start_s, r.t_end_s, c, e, c / e if e > 0 else np.nan))
-    table = pd.DataFrame(
-        rows, columns=[*_KEYS, "model_unit_count", "exposure_mm2_s", "density_per_mm2_s"]
-    ).astype("float64")
+    table = pd.DataFrame(rows, columns=[*_KEYS, "model_unit_count", "exposure_mm2_s", "density_per_mm2_s"]).astype(
+        "float64"
+    )
     return table, usable, per_pair, ann, i1
 
 
@@ -747,7 +755,7 @@ def model_density(
 # --------------------------------------------------------------------------- parameter fits
 
 
-def parse_fit(spec: str | list | tuple | None, scene=None) -> dict[str, tuple[float, float]]:
+def parse_fit(spec: str | list | tuple | None) -> dict[str, tuple[float, float]]:
     """``"a,time_scale_s=50:200"`` -> ``{"a": (0, inf), "time_scale_s": (50, 200)}``."""
     if spec is None:
         return {}
@@ -989,7 +997,6 @@ def nc_curves(
     )
 
 
-
 # --------------------------------------------------------------------------- the whole comparison
 
 
@@ -1009,8 +1016,12 @@ def side_by_side_slopes(curves: pd.DataFrame, *, modulation_start_s: float | Non
     """
     from .mechanics import strain_fits
 
-    meas = regime_slopes(curves["t_s"], curves["nc_measured"], curves["strain_measured"], modulation_start_s=modulation_start_s)
-    mod = regime_slopes(curves["t_s"], curves["nc_model"], curves["strain_model"], modulation_start_s=modulation_start_s)
+    meas = regime_slopes(
+        curves["t_s"], curves["nc_measured"], curves["strain_measured"], modulation_start_s=modulation_start_s
+    )
+    mod = regime_slopes(
+        curves["t_s"], curves["nc_model"], curves["strain_model"], modulation_start_s=modulation_start_s
+    )
     split = math.inf if modulation_start_s is None else float(modulation_start_s)
     ols_meas = strain_fits(curves["t_s"], curves["strain_measured"], curves["nc_measured"], modulation_start_s=split)
     ols_mod = strain_fits(curves["t_s"], curves["strain_model"], curves["nc_model"], modulation_start_s=split)
@@ -1091,7 +1102,9 @@ def run_comparison(
     annulus_mm = dens_opts.annulus_mm if annulus_mm is None else annulus_mm
     window_s = dens_opts.window_s if window_s is None else window_s
     start_s = dens_opts.start_s if start_s is None else start_s
-    density = radial_density(spots, pairs, scene, boxes=boxes, annulus_mm=annulus_mm, window_s=window_s, start_s=start_s)
+    density = radial_density(
+        spots, pairs, scene, boxes=boxes, annulus_mm=annulus_mm, window_s=window_s, start_s=start_s
+    )
     if not len(density):
         raise InputError("density: no (annulus, window) bin: nothing to compare")
     bounds = parse_fit(fit) if isinstance(fit, str) or isinstance(fit, (list, tuple)) else dict(fit or {})
@@ -1123,7 +1136,9 @@ def run_comparison(
     curves = nc_curves(
         spots, usable, per_pair.sum(axis=1), result.constant, model_strain=model_strain, measured_strain=meas
     )
-    mstart = scene.protocol.modulation_start_s if scene.protocol.waveform != "none" and scene.protocol.delta_pa > 0 else None
+    mstart = (
+        scene.protocol.modulation_start_s if scene.protocol.waveform != "none" and scene.protocol.delta_pa > 0 else None
+    )
     slopes = side_by_side_slopes(curves, modulation_start_s=mstart)
     extra = {
         "annulus_mm": float(annulus_mm),

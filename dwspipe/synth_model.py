@@ -94,13 +94,16 @@ class ModelRate:
 
     def expected_per_pair(self, r_mm, area_mm2) -> np.ndarray:
         """Expected spots per pair over points ``r_mm`` of areas ``area_mm2`` (a midpoint rule)."""
-        rates = self(np.asarray(r_mm, dtype=np.float64)[None, :], (np.arange(self.pair_rate.shape[0]) + 1.0)[:, None]
-                     * self.frame_interval_s)
+        rates = self(
+            np.asarray(r_mm, dtype=np.float64)[None, :],
+            (np.arange(self.pair_rate.shape[0]) + 1.0)[:, None] * self.frame_interval_s,
+        )
         return rates @ np.asarray(area_mm2, dtype=np.float64) * self.frame_interval_s
 
 
-def model_rate(scene, *, constant: float, n_frames: int, shape: tuple[int, int], mask=None,
-               n_radii: int = 257, rtol: float = 1e-10):
+def model_rate(
+    scene, *, constant: float, n_frames: int, shape: tuple[int, int], mask=None, n_radii: int = 257, rtol: float = 1e-10
+):
     """The pair-averaged model rate of a scene on its analysed region.
 
     Parameters
@@ -223,11 +226,13 @@ def synthesize_model(
     scene_keys = {k: kwargs.pop(k) for k in list(kwargs) if k in _scene_keys() and k != "mask"}
     sc = sc.with_overrides(**scene_keys)
     mask = kwargs.get("mask")
-    mask_arr = _resolve_mask(mask if mask is not None else sc.analysis.mask, tuple(shape)) if (
-        mask is not None or sc.analysis.mask) else None
+    mask_arr = (
+        _resolve_mask(mask if mask is not None else sc.analysis.mask, tuple(shape))
+        if (mask is not None or sc.analysis.mask)
+        else None
+    )
     rate, res = model_rate(sc, constant=constant, n_frames=n_frames, shape=shape, mask=mask_arr, n_radii=n_radii)
-    out = synthesize(out_dir, n_frames=n_frames, shape=shape, seed=seed, scene=sc, rate=rate, overlap=overlap,
-                     **kwargs)
+    out = synthesize(out_dir, n_frames=n_frames, shape=shape, seed=seed, scene=sc, rate=rate, overlap=overlap, **kwargs)
     from .synth import AnalysedRegion
 
     region = AnalysedRegion.from_scene(tuple(shape), sc, mask=mask_arr)
@@ -237,8 +242,12 @@ def synthesize_model(
     out.stats["constant"] = float(constant)
     out.stats["expected_spots"] = float(rate.expected_per_pair(r_c, np.full(r_c.shape, b * b * region.unit_area)).sum())
     if mechanics:
-        log = pd.DataFrame({"t_s": np.arange(n_frames) * sc.camera.frame_interval_s,
-                            "strain": np.asarray(res.mean_strain, dtype=np.float64)})
+        log = pd.DataFrame(
+            {
+                "t_s": np.arange(n_frames) * sc.camera.frame_interval_s,
+                "strain": np.asarray(res.mean_strain, dtype=np.float64),
+            }
+        )
         with atomic_path(Path(out_dir) / "mechanics.csv") as tmp:
             log.to_csv(tmp, index=False, float_format="%.12g")
     return out

@@ -56,8 +56,12 @@ def density_table(counts, exposure, *, r_edges=None, t_edges=None):
 
 
 def model_table(density, unit):
-    return pd.DataFrame({**{k: density[k] for k in ("r_min_mm", "r_max_mm", "t_start_s", "t_end_s")},
-                         "model_unit_count": np.asarray(unit, dtype=float)})
+    return pd.DataFrame(
+        {
+            **{k: density[k] for k in ("r_min_mm", "r_max_mm", "t_start_s", "t_end_s")},
+            "model_unit_count": np.asarray(unit, dtype=float),
+        }
+    )
 
 
 # ----------------------------------------------------------------------------- fit_constant
@@ -241,8 +245,11 @@ def _brute_force_counts(g, boxes, pairs, r_edges, t_edges, tau):
         for _, b in boxes.iterrows():
             if b.flat in set(p.undefined_boxes):
                 continue
-            a = [k for k in range(len(r_edges) - 1)
-                 if r_edges[k] <= b.r_mm < r_edges[k + 1] or (k == len(r_edges) - 2 and b.r_mm == r_edges[-1])]
+            a = [
+                k
+                for k in range(len(r_edges) - 1)
+                if r_edges[k] <= b.r_mm < r_edges[k + 1] or (k == len(r_edges) - 2 and b.r_mm == r_edges[-1])
+            ]
             if a:
                 out[a[0], w[0]] += tau * b.area_mm2 * g(b.r_mm) * p.dt_s / tau
     return out
@@ -257,11 +264,18 @@ def test_observed_model_counts_against_brute_force(rng):
     t = np.cumsum(rng.uniform(5.0, 15.0, size=25))
     t = np.round(t, 6)
     dt = np.diff(np.concatenate([[0.0], t]))
-    pairs = pd.DataFrame({
-        "frame": np.arange(1, 26), "t_s": t, "dt_s": dt,
-        "excluded": rng.random(25) < 0.15, "missing": rng.random(25) < 0.1,
-        "undefined_boxes": [np.array(rng.choice(boxes.flat, size=rng.integers(0, 4), replace=False)) for _ in range(25)],
-    })
+    pairs = pd.DataFrame(
+        {
+            "frame": np.arange(1, 26),
+            "t_s": t,
+            "dt_s": dt,
+            "excluded": rng.random(25) < 0.15,
+            "missing": rng.random(25) < 0.1,
+            "undefined_boxes": [
+                np.array(rng.choice(boxes.flat, size=rng.integers(0, 4), replace=False)) for _ in range(25)
+            ],
+        }
+    )
     r_edges = np.array([2.0, 4.0, 7.0, 10.0])
     t_edges = np.array([0.0, 100.0, 200.0, t[-1]])
     counts = np.zeros((3, 3), dtype=int)
@@ -270,8 +284,9 @@ def test_observed_model_counts_against_brute_force(rng):
     radii = np.unique(r_b)
     times = np.unique(np.concatenate([[0.0], t, t - dt]))
     int_f = (times / tau)[:, None] * g(radii)[None, :]
-    got = observed_model_counts(int_f, radii_mm=radii, times_s=times, boxes=boxes, pairs=pairs, density=dens,
-                                time_scale_s=tau)
+    got = observed_model_counts(
+        int_f, radii_mm=radii, times_s=times, boxes=boxes, pairs=pairs, density=dens, time_scale_s=tau
+    )
     want = _brute_force_counts(g, boxes, pairs, r_edges, t_edges, tau)
     assert got["model_unit_count"].to_numpy() == pytest.approx(want.ravel(), rel=1e-12)
     # exposure: same loops with g = 1
@@ -281,12 +296,27 @@ def test_observed_model_counts_against_brute_force(rng):
 
 def test_observed_model_counts_need_the_grid():
     boxes = pd.DataFrame({"r_mm": [1.0, 2.0], "area_mm2": [1.0, 1.0], "flat": [0, 1]})
-    pairs = pd.DataFrame({"frame": [1], "t_s": [10.0], "dt_s": [10.0], "excluded": [False], "missing": [False],
-                          "undefined_boxes": [np.array([], dtype=np.int64)]})
+    pairs = pd.DataFrame(
+        {
+            "frame": [1],
+            "t_s": [10.0],
+            "dt_s": [10.0],
+            "excluded": [False],
+            "missing": [False],
+            "undefined_boxes": [np.array([], dtype=np.int64)],
+        }
+    )
     dens = density_table([0, 0], [1.0, 1.0], r_edges=[0.5, 1.5, 2.5], t_edges=[0.0, 10.0])
     with pytest.raises(InputError, match="not on the model's grid"):
-        observed_model_counts(np.zeros((2, 1)), radii_mm=[1.0], times_s=[0.0, 10.0], boxes=boxes, pairs=pairs,
-                              density=dens, time_scale_s=1.0)
+        observed_model_counts(
+            np.zeros((2, 1)),
+            radii_mm=[1.0],
+            times_s=[0.0, 10.0],
+            boxes=boxes,
+            pairs=pairs,
+            density=dens,
+            time_scale_s=1.0,
+        )
 
 
 def test_bin_index_conventions():
@@ -330,8 +360,13 @@ def test_fit_parameters_respects_bounds():
 
 def test_parse_fit():
     assert parse_fit("a,time_scale_s=50:200") == {"a": (0.0, math.inf), "time_scale_s": (50.0, 200.0)}
-    for bad, match in (("b", "unknown parameter"), ("a=1", "LO:HI"), ("a=2:1", "LO < HI"), ("a,a", "twice"),
-                       (",", "no parameter")):
+    for bad, match in (
+        ("b", "unknown parameter"),
+        ("a=1", "LO:HI"),
+        ("a=2:1", "LO < HI"),
+        ("a,a", "twice"),
+        (",", "no parameter"),
+    ):
         with pytest.raises(InputError, match=match):
             parse_fit(bad)
 

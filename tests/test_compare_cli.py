@@ -26,7 +26,7 @@ window_s = 200.0
 {protocol}
 {model}
 """
-PROTOCOL = "[protocol]\nsigma0_pa = 1000.0\nwaveform = \"none\""
+PROTOCOL = '[protocol]\nsigma0_pa = 1000.0\nwaveform = "none"'
 MODEL = "[model]\na = 1.0\nsigma_d_pa = 1250.0\nf0 = 0.2\ntime_scale_s = 100.0"
 
 
@@ -35,23 +35,57 @@ def write_run(folder, *, n_pairs=59, t0=0.0, with_geometry=True, seed=0):
     rng = np.random.default_rng(seed)
     nb = 60
     r_b = np.linspace(10.0, 38.0, nb)
-    boxes = conform({"i": np.zeros(nb, int), "j": np.arange(nb), "x_px": 8 * (np.arange(nb) + 0.5),
-                     "y_px": np.full(nb, 4.0), "x_mm": r_b, "y_mm": np.zeros(nb),
-                     "r_mm": r_b if with_geometry else np.full(nb, np.nan),
-                     "area_mm2": np.full(nb, 0.64 if with_geometry else np.nan), "flat": np.arange(nb)}, BOXES)
+    boxes = conform(
+        {
+            "i": np.zeros(nb, int),
+            "j": np.arange(nb),
+            "x_px": 8 * (np.arange(nb) + 0.5),
+            "y_px": np.full(nb, 4.0),
+            "x_mm": r_b,
+            "y_mm": np.zeros(nb),
+            "r_mm": r_b if with_geometry else np.full(nb, np.nan),
+            "area_mm2": np.full(nb, 0.64 if with_geometry else np.nan),
+            "flat": np.arange(nb),
+        },
+        BOXES,
+    )
     t = t0 + 10.0 * np.arange(1, n_pairs + 1)
-    pairs = conform({"frame": np.arange(1, n_pairs + 1), "t_s": t, "dt_s": np.full(n_pairs, 10.0),
-                     "n_valid_boxes": np.full(n_pairs, nb), "gI_median": np.full(n_pairs, 0.99),
-                     "hot_fraction": np.zeros(n_pairs), "n_spots": np.zeros(n_pairs, int),
-                     "excluded": np.zeros(n_pairs, bool), "missing": np.zeros(n_pairs, bool),
-                     "undefined_boxes": [np.zeros(0, np.int64)] * n_pairs}, PAIRS)
+    pairs = conform(
+        {
+            "frame": np.arange(1, n_pairs + 1),
+            "t_s": t,
+            "dt_s": np.full(n_pairs, 10.0),
+            "n_valid_boxes": np.full(n_pairs, nb),
+            "gI_median": np.full(n_pairs, 0.99),
+            "hot_fraction": np.zeros(n_pairs),
+            "n_spots": np.zeros(n_pairs, int),
+            "excluded": np.zeros(n_pairs, bool),
+            "missing": np.zeros(n_pairs, bool),
+            "undefined_boxes": [np.zeros(0, np.int64)] * n_pairs,
+        },
+        PAIRS,
+    )
     n = 80
     fr = rng.integers(1, n_pairs + 1, n)
     r = rng.uniform(10.0, 38.0, n)
-    spots = conform({"frame": fr, "t_s": t[fr - 1], "x_px": np.zeros(n), "y_px": np.zeros(n), "x_mm": r,
-                     "y_mm": np.zeros(n), "r_mm": r if with_geometry else np.full(n, np.nan), "theta_rad": np.zeros(n),
-                     "n_boxes": np.ones(n, int), "area_px2": np.full(n, 64.0), "area_mm2": np.full(n, 0.64),
-                     "gI_min": np.zeros(n), "gI_mean": np.zeros(n)}, SPOTS)
+    spots = conform(
+        {
+            "frame": fr,
+            "t_s": t[fr - 1],
+            "x_px": np.zeros(n),
+            "y_px": np.zeros(n),
+            "x_mm": r,
+            "y_mm": np.zeros(n),
+            "r_mm": r if with_geometry else np.full(n, np.nan),
+            "theta_rad": np.zeros(n),
+            "n_boxes": np.ones(n, int),
+            "area_px2": np.full(n, 64.0),
+            "area_mm2": np.full(n, 0.64),
+            "gI_min": np.zeros(n),
+            "gI_mean": np.zeros(n),
+        },
+        SPOTS,
+    )
     prov = provenance(command="process", frame_shape=[8, 480], box_px=8)
     write_parquet(boxes, folder / "spots.boxes.parquet", prov)
     write_parquet(pairs, folder / "spots.pairs.parquet", prov)
@@ -74,8 +108,19 @@ def run_cli(capsys, argv):
 def test_good_run(tmp_path, capsys):
     spots = write_run(tmp_path)
     scene = write_scene(tmp_path)
-    code = main(["compare", str(spots), "--scene", str(scene), "--out", str(tmp_path / "c.parquet"),
-                 "--plot", str(tmp_path / "c.svg"), "--quiet"])
+    code = main(
+        [
+            "compare",
+            str(spots),
+            "--scene",
+            str(scene),
+            "--out",
+            str(tmp_path / "c.parquet"),
+            "--plot",
+            str(tmp_path / "c.svg"),
+            "--quiet",
+        ]
+    )
     assert code == 0
     assert (tmp_path / "c.parquet").is_file() and (tmp_path / "c.svg").is_file() and (tmp_path / "c.nc.svg").is_file()
     assert capsys.readouterr().out == ""
@@ -99,14 +144,20 @@ def test_scene_lacking_protocol_or_model(tmp_path, capsys, protocol, model, name
     for n in names:
         assert n in err
     assert "Traceback" not in err and not out.exists()
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.toml", "spots.boxes.parquet", "spots.pairs.parquet",
-                                                         "spots.parquet"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "scene.toml",
+        "spots.boxes.parquet",
+        "spots.pairs.parquet",
+        "spots.parquet",
+    ]
 
 
 def test_model_diverging_inside_the_run(tmp_path, capsys):
     """sigma0 above sigma_D: the fluidity blows up at the vane at t* = 1/(a f0 (s^2 - 1)) tau = 227 s."""
     spots = write_run(tmp_path)
-    scene = write_scene(tmp_path, protocol="[protocol]\nsigma0_pa = 1500.0", model=MODEL.replace("f0 = 0.2", "f0 = 1.0"))
+    scene = write_scene(
+        tmp_path, protocol="[protocol]\nsigma0_pa = 1500.0", model=MODEL.replace("f0 = 0.2", "f0 = 1.0")
+    )
     code, err = run_cli(capsys, ["compare", str(spots), "--scene", str(scene), "--out", str(tmp_path / "c.parquet")])
     assert code == 2 and err.count("\n") == 1
     assert "diverges" in err and "outside the model's time range" in err and "227" in err
@@ -142,8 +193,9 @@ def test_bad_options(tmp_path, capsys, extra, match):
 
 def test_missing_tables_and_geometry(tmp_path, capsys):
     scene = write_scene(tmp_path)
-    code, err = run_cli(capsys, ["compare", str(tmp_path / "none.parquet"), "--scene", str(scene),
-                                 "--out", str(tmp_path / "c.parquet")])
+    code, err = run_cli(
+        capsys, ["compare", str(tmp_path / "none.parquet"), "--scene", str(scene), "--out", str(tmp_path / "c.parquet")]
+    )
     assert code == 2 and "none.parquet" in err
     spots = write_run(tmp_path)
     (tmp_path / "spots.boxes.parquet").unlink()
@@ -157,8 +209,9 @@ def test_missing_tables_and_geometry(tmp_path, capsys):
 def test_output_folder_must_exist(tmp_path, capsys):
     spots = write_run(tmp_path)
     scene = write_scene(tmp_path)
-    code, err = run_cli(capsys, ["compare", str(spots), "--scene", str(scene),
-                                 "--out", str(tmp_path / "no" / "c.parquet")])
+    code, err = run_cli(
+        capsys, ["compare", str(spots), "--scene", str(scene), "--out", str(tmp_path / "no" / "c.parquet")]
+    )
     assert code == 2 and "does not exist" in err
 
 
@@ -187,8 +240,26 @@ def test_synth_model_rate_cli(tmp_path, capsys):
     scene = tmp_path / "scene.toml"
     scene.write_text(SMALL_SCENE.format(protocol=PROTOCOL, model=MODEL))
     out = tmp_path / "seq"
-    code = main(["synth", str(out), "--frames", "12", "--shape", "128", "128", "--seed", "3", "--scene", str(scene),
-                 "--model-rate", "0.02", "--spot-radius-boxes", "1.0", "1.3"])
+    code = main(
+        [
+            "synth",
+            str(out),
+            "--frames",
+            "12",
+            "--shape",
+            "128",
+            "128",
+            "--seed",
+            "3",
+            "--scene",
+            str(scene),
+            "--model-rate",
+            "0.02",
+            "--spot-radius-boxes",
+            "1.0",
+            "1.3",
+        ]
+    )
     assert code == 0
     msg = capsys.readouterr().out
     assert "deferred" in msg
@@ -219,7 +290,9 @@ def test_synth_model_rate_bad_input(tmp_path, capsys, extra, model, match):
     scene = tmp_path / "scene.toml"
     scene.write_text(SMALL_SCENE.format(protocol=PROTOCOL, model=model))
     out = tmp_path / "seq"
-    code, err = run_cli(capsys, ["synth", str(out), "--frames", "4", "--shape", "64", "64", "--seed", "3",
-                                 "--scene", str(scene), *extra])
+    code, err = run_cli(
+        capsys,
+        ["synth", str(out), "--frames", "4", "--shape", "64", "64", "--seed", "3", "--scene", str(scene), *extra],
+    )
     assert code == 2 and err.count("\n") == 1 and match in err
     assert not out.exists()

@@ -21,8 +21,16 @@ def result():
     res = compare(d, model_table(d, m))
     t = np.linspace(10, 200, 20)
     g = 0.001 * t
-    curves = pd.DataFrame({"frame": np.arange(20), "t_s": t, "nc_measured": np.round(300 * g),
-                           "nc_model": 300 * g, "strain_model": g, "strain_measured": g})
+    curves = pd.DataFrame(
+        {
+            "frame": np.arange(20),
+            "t_s": t,
+            "nc_measured": np.round(300 * g),
+            "nc_model": 300 * g,
+            "strain_model": g,
+            "strain_measured": g,
+        }
+    )
     return res.with_(curves=curves, slopes=side_by_side_slopes(curves, modulation_start_s=100.0))
 
 

@@ -31,13 +31,25 @@ SHAPE = (384, 384)
 SEED = 2
 N_FRAMES = 60
 
-BASE = dict(pixel_size_um=100.0, frame_interval_s=10.0, center_px=(-4.0, 192.0), r_inner_mm=10.0,
-            r_outer_mm=38.0, box_px=8, annulus_mm=7.0, window_s=200.0, sigma0_pa=1000.0, sigma_d_pa=1250.0,
-            a=1.0, time_scale_s=100.0)
+BASE = dict(
+    pixel_size_um=100.0,
+    frame_interval_s=10.0,
+    center_px=(-4.0, 192.0),
+    r_inner_mm=10.0,
+    r_outer_mm=38.0,
+    box_px=8,
+    annulus_mm=7.0,
+    window_s=200.0,
+    sigma0_pa=1000.0,
+    sigma_d_pa=1250.0,
+    a=1.0,
+    time_scale_s=100.0,
+)
 SCENES = {
     "relaxation": dict(f0=0.2, waveform="none"),
-    "modulated": dict(f0=0.05, waveform="triangular", delta_pa=150.0, f_sigma_hz=0.01, modulation_start_s=100.0,
-                      window_s=150.0),
+    "modulated": dict(
+        f0=0.05, waveform="triangular", delta_pa=150.0, f_sigma_hz=0.01, modulation_start_s=100.0, window_s=150.0
+    ),
 }
 CONSTANT = {"relaxation": 2e-3, "modulated": 3e-3}
 
@@ -48,21 +60,36 @@ def make_scene(kind: str) -> Scene:
 
 class Run:
     def __init__(self, folder, synth, spots, pairs, boxes, scene):
-        self.folder, self.synth, self.spots, self.pairs, self.boxes, self.scene = folder, synth, spots, pairs, boxes, scene
+        self.folder, self.synth, self.spots, self.pairs, self.boxes, self.scene = (
+            folder,
+            synth,
+            spots,
+            pairs,
+            boxes,
+            scene,
+        )
 
 
 @pytest.fixture(scope="module", params=list(SCENES))
 def run(request, tmp_path_factory):
     kind = request.param
     folder = tmp_path_factory.mktemp(kind)
-    syn = synthesize_model(folder / "seq", scene=make_scene(kind), constant=CONSTANT[kind], n_frames=N_FRAMES,
-                           shape=SHAPE, seed=SEED, spot_radius_boxes=(1.0, 1.3))
+    syn = synthesize_model(
+        folder / "seq",
+        scene=make_scene(kind),
+        constant=CONSTANT[kind],
+        n_frames=N_FRAMES,
+        shape=SHAPE,
+        seed=SEED,
+        spot_radius_boxes=(1.0, 1.3),
+    )
     assert main(["process", str(folder / "seq"), "--out", str(folder / "spots.parquet"), "--quiet"]) == 0
     spots = read_parquet(folder / "spots.parquet")
     pairs = read_parquet(folder / "spots.pairs.parquet")
     boxes = read_parquet(folder / "spots.boxes.parquet")
     scene = load_scene(folder / "seq" / "scene.toml").with_overrides(
-        mechanics=str(folder / "seq" / "mechanics.csv"), strain_column="strain")
+        mechanics=str(folder / "seq" / "mechanics.csv"), strain_column="strain"
+    )
     r = Run(folder, syn, spots, pairs, boxes, scene)
     r.kind = kind
     r.result = run_comparison(spots, pairs, boxes, scene, measured_strain=mechanics_strain(scene))
@@ -149,9 +176,20 @@ def test_regime_slopes_measured_and_modelled_agree(run):
 def test_cli_matches_python(run, capsys):
     out = run.folder / "compare.parquet"
     plot = run.folder / "compare.png"
-    argv = ["compare", str(run.folder / "spots.parquet"), "--scene", str(run.folder / "seq" / "scene.toml"),
-            "--out", str(out), "--plot", str(plot), "--mechanics", str(run.folder / "seq" / "mechanics.csv"),
-            "--strain-column", "strain"]
+    argv = [
+        "compare",
+        str(run.folder / "spots.parquet"),
+        "--scene",
+        str(run.folder / "seq" / "scene.toml"),
+        "--out",
+        str(out),
+        "--plot",
+        str(plot),
+        "--mechanics",
+        str(run.folder / "seq" / "mechanics.csv"),
+        "--strain-column",
+        "strain",
+    ]
     assert main(argv) == 0
     text = capsys.readouterr().out
     assert "rate constant C" in text and "chi2" in text

@@ -10,18 +10,34 @@ HELP = "measured hot-spot density against the fluidity model: fitted rate consta
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("spots", type=Path, help="spots table from `dwspipe process` (its .pairs and .boxes tables beside it)")
-    p.add_argument("--scene", type=Path, help="scene TOML with [protocol] and [model] (default: the scene recorded in the spots table)")
+    p.add_argument(
+        "spots", type=Path, help="spots table from `dwspipe process` (its .pairs and .boxes tables beside it)"
+    )
+    p.add_argument(
+        "--scene",
+        type=Path,
+        help="scene TOML with [protocol] and [model] (default: the scene recorded in the spots table)",
+    )
     p.add_argument("--out", type=Path, required=True, help="comparison table (Parquet), one row per (annulus, window)")
-    p.add_argument("--plot", type=Path, help="figure: density profiles per window with the model, and residuals; "
-                   "N_c against strain goes to NAME.nc.EXT beside it")
+    p.add_argument(
+        "--plot",
+        type=Path,
+        help="figure: density profiles per window with the model, and residuals; "
+        "N_c against strain goes to NAME.nc.EXT beside it",
+    )
     p.add_argument("--annulus-mm", type=float, help="annulus width, mm (default: scene [density], 5)")
     p.add_argument("--window-s", type=float, help="time window, s (default: scene [density], 5000)")
     p.add_argument("--start-s", type=float, help="start of the first window, s (default: scene [density], 0)")
     p.add_argument("--modulation-start-s", type=float, help="override [protocol] modulation_start_s")
-    p.add_argument("--fit", metavar="NAMES", help="also fit model parameters, e.g. 'a,time_scale_s' or "
-                   "'a=0.2:5,time_scale_s' (bounds LO:HI); fittable: a, sigma_d_pa, f0, time_scale_s, sigma0_pa, delta_pa")
-    p.add_argument("--mechanics", type=Path, help="mechanical log CSV (time and strain or vane angle) for the measured N_c slopes")
+    p.add_argument(
+        "--fit",
+        metavar="NAMES",
+        help="also fit model parameters, e.g. 'a,time_scale_s' or "
+        "'a=0.2:5,time_scale_s' (bounds LO:HI); fittable: a, sigma_d_pa, f0, time_scale_s, sigma0_pa, delta_pa",
+    )
+    p.add_argument(
+        "--mechanics", type=Path, help="mechanical log CSV (time and strain or vane angle) for the measured N_c slopes"
+    )
     p.add_argument("--time-column", help="time column of the mechanical log (default t_s)")
     p.add_argument("--strain-column", help="strain column of the mechanical log")
     p.add_argument("--angle-column", help="vane-angle column (rad) of the mechanical log")
@@ -125,7 +141,11 @@ def format_summary(res) -> str:
             if r.slope_measured == r.slope_measured:
                 meas = f"{r.slope_measured:.5g} ± {r.stderr_measured:.2g}"
             else:
-                meas = "n/a (no mechanical log)" if res.curves is None or res.curves["strain_measured"].isna().all() else "n/a"
+                meas = (
+                    "n/a (no mechanical log)"
+                    if res.curves is None or res.curves["strain_measured"].isna().all()
+                    else "n/a"
+                )
             if r.slope_model == r.slope_model or r.slope_measured == r.slope_measured:
                 lines.append(f"  {r.regime}: {meas} | {r.slope_model:.5g}")
     return "\n".join(lines)

@@ -138,6 +138,8 @@ def plot_residuals(table: pd.DataFrame, *, ax=None):
         )
     ax.set_xlabel("r (mm)")
     ax.set_ylabel("residual (standard errors)")
+    if len(wins) > 1:
+        ax.legend(fontsize="xx-small", ncol=2)
     return ax
 
 
@@ -160,9 +162,12 @@ def plot_nc_strain(curves: pd.DataFrame, slopes: pd.DataFrame | None = None, *, 
         text = []
         for r in slopes.itertuples(index=False):
             if math.isfinite(getattr(r, "slope_measured", np.nan)) or math.isfinite(getattr(r, "slope_model", np.nan)):
-                text.append(
-                    f"{r.regime}: measured {r.slope_measured:.4g} ± {r.stderr_measured:.2g}, model {r.slope_model:.4g}"
+                meas = (
+                    f"{r.slope_measured:.4g} ± {r.stderr_measured:.2g}"
+                    if math.isfinite(r.slope_measured)
+                    else "n/a (no strain log)"
                 )
+                text.append(f"dN$_c$/dγ̄ {r.regime}: measured {meas}, model {r.slope_model:.4g}")
         if text:
             ax.text(0.02, 0.98, "\n".join(text), transform=ax.transAxes, va="top", fontsize="x-small")
     ax.set_xlabel("mean strain γ̄")

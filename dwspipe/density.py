@@ -124,34 +124,14 @@ def _provenance(*tables) -> dict:
 def observation_grid(scene: Scene, frame_shape: tuple[int, int]) -> pd.DataFrame:
     """Rebuild the analysed-box grid (BOXES schema) from a scene and a frame shape.
 
-    Uses :func:`dwspipe.geometry.analysed_boxes` with the scene's mask (read
-    from ``[analysis] mask``) and annulus, exactly as ``process`` does, so it
-    equals the ``*.boxes.parquet`` table that ``process`` writes.
+    Uses the scene's mask (``[analysis] mask``) and annulus exactly as
+    ``process`` does (:func:`dwspipe.geometry.scene_analysed_boxes`,
+    :func:`dwspipe.geometry.box_table`), so it equals the ``*.boxes.parquet``
+    table that ``process`` writes.
     """
-    from .geometry import analysed_boxes, box_centres_px, px_to_mm
-    from .schema import BOXES, conform
+    from .geometry import box_table, scene_analysed_boxes
 
-    box = scene.analysis.box_px
-    mask = None
-    if scene.analysis.mask:
-        from .pipeline import _read_mask
-
-        mask = _read_mask(scene.analysis.mask)
-    active = analysed_boxes(tuple(frame_shape), box, mask=mask, scene=scene)
-    x, y = box_centres_px(tuple(frame_shape), box)
-    ii, jj = np.nonzero(active)
-    xs, ys = x[ii, jj], y[ii, jj]
-    ps = scene.camera.pixel_size_um
-    if scene.has_geometry:
-        x_mm, y_mm, r_mm, _ = px_to_mm(xs, ys, scene.cell.center_px, ps)
-    else:
-        x_mm = y_mm = r_mm = np.full(len(xs), np.nan)
-    area = np.full(len(xs), box * box * (ps / 1000.0) ** 2 if ps is not None else np.nan)
-    return conform(
-        {"i": ii, "j": jj, "x_px": xs, "y_px": ys, "x_mm": x_mm, "y_mm": y_mm, "r_mm": r_mm,
-         "area_mm2": area, "flat": ii * active.shape[1] + jj},
-        BOXES,
-    )
+    return box_table(frame_shape, scene, scene_analysed_boxes(frame_shape, scene))
 
 
 def _boxes_for(boxes, scene: Scene | None, tables, *, need_radii: bool) -> pd.DataFrame | None:

@@ -22,7 +22,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "SUPPORTED_DTYPES"]
+__all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "read_mask", "SUPPORTED_DTYPES"]
 
 FRAME_SUFFIXES = (".tif", ".tiff", ".png")
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
@@ -243,3 +243,34 @@ def read_frame_times(path: str | Path, n_frames: int) -> np.ndarray:
     if np.any(np.diff(t) <= 0):
         raise InputError(f"frame_times {path}: times in column {col!r} must be strictly increasing")
     return t
+
+
+def read_mask(path: str | Path) -> np.ndarray:
+    """Read a mask image (PNG/TIFF/...); nonzero pixels are analysed.
+
+    A multi-channel image is reduced with ``max`` over its channels.
+
+    Raises
+    ------
+    InputError
+        If the file is missing or cannot be decoded.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise InputError(f"mask {p}: not found")
+    try:
+        if p.suffix.lower() in (".tif", ".tiff"):
+            import tifffile
+
+            m = tifffile.imread(p)
+        else:
+            import cv2
+
+            m = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
+            if m is None:
+                raise OSError("OpenCV could not decode it")
+    except Exception as exc:  # noqa: BLE001
+        raise InputError(f"mask {p}: unreadable ({exc})") from None
+    if m.ndim == 3:
+        m = m.max(axis=2)
+    return m

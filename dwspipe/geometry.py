@@ -12,7 +12,16 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["grid_shape", "box_centres_px", "box_radii_mm", "mask_boxes", "analysed_boxes", "px_to_mm"]
+__all__ = [
+    "grid_shape",
+    "box_centres_px",
+    "box_radii_mm",
+    "mask_boxes",
+    "analysed_boxes",
+    "scene_analysed_boxes",
+    "box_table",
+    "px_to_mm",
+]
 
 
 def grid_shape(frame_shape: tuple[int, int], box: int) -> tuple[int, int]:
@@ -74,3 +83,36 @@ def analysed_boxes(frame_shape: tuple[int, int], box: int, *, mask=None, scene=N
         if scene.cell.r_outer_mm is not None:
             active &= r <= scene.cell.r_outer_mm
     return active
+
+
+def scene_analysed_boxes(frame_shape: tuple[int, int], scene) -> np.ndarray:
+    """:func:`analysed_boxes` for a scene, reading its ``[analysis] mask`` if any."""
+    from .frames import read_mask
+
+    mask = read_mask(scene.analysis.mask) if scene.analysis.mask else None
+    return analysed_boxes(tuple(frame_shape), scene.analysis.box_px, mask=mask, scene=scene)
+
+
+def box_table(frame_shape: tuple[int, int], scene, active: np.ndarray):
+    """The static observation grid: one row per analysed box (``dwspipe.schema.BOXES``).
+
+    Positions in mm are NaN when the scene has no geometry, areas when it has
+    no pixel size.
+    """
+    from .schema import BOXES, conform
+
+    box = scene.analysis.box_px
+    x, y = box_centres_px(tuple(frame_shape), box)
+    ii, jj = np.nonzero(active)
+    xs, ys = x[ii, jj], y[ii, jj]
+    ps = scene.camera.pixel_size_um
+    if scene.has_geometry:
+        x_mm, y_mm, r_mm, _ = px_to_mm(xs, ys, scene.cell.center_px, ps)
+    else:
+        x_mm = y_mm = r_mm = np.full(len(xs), np.nan)
+    area = np.full(len(xs), box * box * (ps / 1000.0) ** 2 if ps is not None else np.nan)
+    return conform(
+        {"i": ii, "j": jj, "x_px": xs, "y_px": ys, "x_mm": x_mm, "y_mm": y_mm, "r_mm": r_mm,
+         "area_mm2": area, "flat": ii * active.shape[1] + jj},
+        BOXES,
+    )

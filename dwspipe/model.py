@@ -559,7 +559,6 @@ def simulate(
             )
         req = np.clip(req, params.r_inner, params.r_outer)
         uniq, inverse = np.unique(req, return_inverse=True)
-        n_req = uniq.size
         all_r = np.concatenate([uniq, nodes])
     f, i_f, gamma, status, t_blow, n_steps, t_fast = _solve(params, all_r, t, rtol, fast)
     nq = nodes.size

@@ -38,9 +38,9 @@ import pandas as pd
 
 from .errors import DwspipeWarning, InputError
 from .frames import BadFrameError, FrameSequence, read_frame_times
-from .geometry import analysed_boxes, box_centres_px, grid_shape, px_to_mm
+from .geometry import box_table, grid_shape, scene_analysed_boxes
 from .scene import Scene, find_scene, load_scene
-from .schema import BOXES, PAIRS, SPOTS, conform, empty
+from .schema import PAIRS, SPOTS, conform, empty
 from .spots import hot_fraction, spot_columns
 
 # OpenMP threads that spin while waiting (GNU libgomp's default) steal the
@@ -113,28 +113,6 @@ class Plan:
         }
 
 
-def _read_mask(path: str) -> np.ndarray:
-    p = Path(path)
-    if not p.is_file():
-        raise InputError(f"mask {p}: not found")
-    try:
-        if p.suffix.lower() in (".tif", ".tiff"):
-            import tifffile
-
-            m = tifffile.imread(p)
-        else:
-            import cv2
-
-            m = cv2.imread(str(p), cv2.IMREAD_UNCHANGED)
-            if m is None:
-                raise OSError("OpenCV could not decode it")
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"mask {p}: unreadable ({exc})") from None
-    if m.ndim == 3:
-        m = m.max(axis=2)
-    return m
-
-
 def resolve_scene(frames, scene: Scene | str | Path | None, overrides: dict) -> tuple[Scene, bool]:
     """Scene object, path, or ``scene.toml`` next to the frames, plus overrides."""
     found = True
@@ -157,10 +135,8 @@ def prepare(frames, scene: Scene | str | Path | None = None, **overrides) -> tup
     n = len(seq)
     if n < 2:
         raise InputError(f"frames {seq.source}: found {n} frame, at least two are needed to form a pair")
-    box = scene.analysis.box_px
-    grid_shape(seq.shape, box)
-    mask = _read_mask(mask_path) if mask_path else None
-    active = analysed_boxes(seq.shape, box, mask=mask, scene=scene)
+    grid_shape(seq.shape, scene.analysis.box_px)
+    active = scene_analysed_boxes(seq.shape, scene)
     if scene.camera.frame_times:
         times = read_frame_times(scene.camera.frame_times, n)
     else:
@@ -423,30 +399,7 @@ def merge_results(parts) -> tuple[pd.DataFrame, pd.DataFrame]:
 
 def boxes_table(plan: Plan) -> pd.DataFrame:
     """The static observation grid: one row per analysed box (BOXES schema)."""
-    box = plan.box_px
-    x, y = box_centres_px(plan.frame_shape, box)
-    ii, jj = np.nonzero(plan.active)
-    xs, ys = x[ii, jj], y[ii, jj]
-    ps = plan.scene.camera.pixel_size_um
-    if plan.center_px is not None:
-        x_mm, y_mm, r_mm, _ = px_to_mm(xs, ys, plan.center_px, ps)
-    else:
-        x_mm = y_mm = r_mm = np.full(len(xs), np.nan)
-    area = np.full(len(xs), box * box * (ps / 1000.0) ** 2 if ps is not None else np.nan)
-    return conform(
-        {
-            "i": ii,
-            "j": jj,
-            "x_px": xs,
-            "y_px": ys,
-            "x_mm": x_mm,
-            "y_mm": y_mm,
-            "r_mm": r_mm,
-            "area_mm2": area,
-            "flat": ii * plan.grid[1] + jj,
-        },
-        BOXES,
-    )
+    return box_table(plan.frame_shape, plan.scene, plan.active)
 
 
 def run_provenance(seq: FrameSequence, plan: Plan, **extra) -> dict:

@@ -652,7 +652,6 @@ def _solve_radius(a, q, s0, delta, fsig, f0, wave, tm, times, rtol, fast, xg, wg
     c_max = max(abs(1.0 - smin * smin), abs(1.0 - smax * smax))
     n = 0
     while j < nt:
-        t0 = t_per0 + n * period
         t_end = t_per0 + (n + 1) * period
         if not use_fast:
             _normalise(z)

@@ -45,9 +45,9 @@ def injected(r: dict, density: pd.DataFrame) -> np.ndarray:
     scene = dwspipe.load_scene(res.scene_path)
     mask = None
     if scene.analysis.mask:
-        from dwspipe.pipeline import _read_mask
+        from dwspipe.frames import read_mask
 
-        mask = _read_mask(scene.analysis.mask)
+        mask = read_mask(scene.analysis.mask)
     region = synth.AnalysedRegion.from_scene(r["shape"], scene, mask=mask)
     rate = synth.rate_from_provenance(read_provenance(res.truth_path))
     resolved = res.stats["n_spots"] / res.stats["n_thinned"]

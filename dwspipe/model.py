@@ -540,7 +540,6 @@ def simulate(
     nodes, weights = radial_nodes(params, n_radial)
     if radii is None:
         req = nodes
-        n_req = 0
         all_r = nodes
         inverse = None
     else:

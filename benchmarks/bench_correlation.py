@@ -5,7 +5,10 @@ shared; medians over repeats are reported):
 
 - ``dwspipe``: full streaming usage as in :func:`dwspipe.process`: per pair one
   :func:`~dwspipe.correlate.frame_box_stats` (of the new frame; the older
-  frame's statistics are reused) and one :func:`~dwspipe.correlate.pair_correlation`;
+  frame's statistics are reused) and one :func:`~dwspipe.correlate.pair_correlation`
+  (the new frame's sums are fused into the pair's pass);
+- ``dwspipe eager stats``: the same with ``lazy=False`` (a separate pass for the
+  new frame's sums), for comparison;
 - ``dwspipe quarter ring`` / ``dwspipe quarter quadrant``: the same with an
   analysed region of a quarter of the boxes (an annulus; one image quadrant);
 - ``numpy``: a vectorised two-pass NumPy reference (reshape into boxes);
@@ -22,6 +25,7 @@ frames = 96 MiB), as a real sequence does. Run::
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import cv2
@@ -118,14 +122,14 @@ def main(argv=None) -> int:
 
     state = {"k": 0}
 
-    def streaming(active):
+    def streaming(active, lazy=True):
         def run(npairs):
             k = state["k"]
-            st = frame_box_stats(frames[k % nf], box=box, active=active)
+            st = frame_box_stats(frames[k % nf], box=box, active=active, lazy=lazy)
             t0 = time.perf_counter()
             for _ in range(npairs):
                 k += 1
-                nxt = frame_box_stats(frames[k % nf], box=box, active=active)
+                nxt = frame_box_stats(frames[k % nf], box=box, active=active, lazy=lazy)
                 pair_correlation(frames[(k - 1) % nf], frames[k % nf], st, nxt, box=box, active=active)
                 st = nxt
             state["k"] = k
@@ -144,6 +148,7 @@ def main(argv=None) -> int:
         return run
 
     methods = {name: (streaming(act), args.pairs) for name, act in regions.items()}
+    methods["dwspipe eager stats"] = (streaming(full, lazy=False), args.pairs)
     methods["numpy"] = (per_pair(lambda a, b: numpy_reference(a, b, box)), args.slow_pairs)
     methods["opencv"] = (per_pair(lambda a, b: opencv_route(a, b, box)), args.slow_pairs)
     methods["roofline"] = (per_pair(lambda a, b: sum_two_frames(a, b, out)), args.pairs)
@@ -154,24 +159,32 @@ def main(argv=None) -> int:
             times[name].append(run(npairs))
     med = {name: float(np.median(v)) * 1e3 for name, v in times.items()}
     lo = {name: float(np.min(v)) * 1e3 for name, v in times.items()}
-    ratio_per_repeat = lambda num, den: float(np.median(np.array(times[num]) / np.array(times[den])))  # noqa: E731
+
+    def ratio_per_repeat(num, den):
+        return float(np.median(np.array(times[num]) / np.array(times[den])))
+
+    load = " ".join(open("/proc/loadavg").read().split()[:3]) if os.path.exists("/proc/loadavg") else "n/a"
 
     print(f"g_I of {args.size}x{args.size} uint16 pairs, box {box}, {nf} frames cycled "
-          f"({nf * frames[0].nbytes / 2**20:.0f} MiB), {numba.get_num_threads()} threads, {args.repeats} repeats")
+          f"({nf * frames[0].nbytes / 2**20:.0f} MiB), {numba.get_num_threads()} threads, {args.repeats} repeats, "
+          f"load average {load}")
     print(f"{'method':28s} {'median ms/pair':>15s} {'min ms/pair':>12s}")
     for name in methods:
         print(f"{name:28s} {med[name]:15.3f} {lo[name]:12.3f}")
-    d = med["dwspipe"]
-    rows = [
-        ("speed-up vs numpy", med["numpy"] / d, ratio_per_repeat("numpy", "dwspipe"), f">= {TARGETS['numpy']:.0f}", med["numpy"] / d >= TARGETS["numpy"]),
-        ("speed-up vs opencv", med["opencv"] / d, ratio_per_repeat("opencv", "dwspipe"), f">= {TARGETS['opencv']:.0f}", med["opencv"] / d >= TARGETS["opencv"]),
-        ("cost / roofline", d / med["roofline"], ratio_per_repeat("dwspipe", "roofline"), f"<= {TARGETS['roofline']:.0f}", d / med["roofline"] <= TARGETS["roofline"]),
-        ("quarter ring / full", med["dwspipe quarter ring"] / d, ratio_per_repeat("dwspipe quarter ring", "dwspipe"), f"<= {TARGETS['quarter']:.2f}", med["dwspipe quarter ring"] / d <= TARGETS["quarter"]),
-        ("quarter quadrant / full", med["dwspipe quarter quadrant"] / d, ratio_per_repeat("dwspipe quarter quadrant", "dwspipe"), f"<= {TARGETS['quarter']:.2f}", med["dwspipe quarter quadrant"] / d <= TARGETS["quarter"]),
-    ]
-    print(f"{'ratio':28s} {'of medians':>11s} {'median of per-repeat':>21s} {'target':>8s}")
-    for name, r1, r2, target, ok in rows:
-        print(f"{name:28s} {r1:11.2f} {r2:21.2f} {target:>8s} {'ok' if ok else 'MISSED'}")
+    def row(label, num, den, target, better):
+        r_med = med[num] / med[den]
+        r_min = lo[num] / lo[den]
+        ok = r_med >= target if better == ">=" else r_med <= target
+        print(f"{label:28s} {r_med:11.2f} {ratio_per_repeat(num, den):21.2f} {r_min:11.2f} "
+              f"{better + ' ' + format(target, 'g'):>8s} {'ok' if ok else 'MISSED'}")
+
+    print(f"{'ratio':28s} {'of medians':>11s} {'median of per-repeat':>21s} {'of minima':>11s} {'target':>8s}")
+    row("speed-up vs numpy", "numpy", "dwspipe", TARGETS["numpy"], ">=")
+    row("speed-up vs opencv", "opencv", "dwspipe", TARGETS["opencv"], ">=")
+    row("cost / roofline", "dwspipe", "roofline", TARGETS["roofline"], "<=")
+    row("quarter ring / full", "dwspipe quarter ring", "dwspipe", TARGETS["quarter"], "<=")
+    row("quarter quadrant / full", "dwspipe quarter quadrant", "dwspipe", TARGETS["quarter"], "<=")
+    row("eager stats / roofline", "dwspipe eager stats", "roofline", TARGETS["roofline"], "<=")
     print(f"max |g - numpy two-pass|: dwspipe {err_kernel:.2e}, opencv float32 route {err_cv:.2e}")
     return 0
 

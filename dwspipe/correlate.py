@@ -20,8 +20,6 @@ are rejected.
 from __future__ import annotations
 
 import numbers
-from dataclasses import dataclass
-
 import numba
 import numpy as np
 
@@ -38,7 +36,6 @@ _FLOAT = (np.dtype(np.float32), np.dtype(np.float64))
 _INT64_LIMIT = 2**63 - 1
 
 
-@dataclass(frozen=True, eq=False)
 class BoxStats:
     """Per-frame, per-box statistics reused by both pairs a frame belongs to.
 
@@ -47,18 +44,71 @@ class BoxStats:
     ``shift`` and ``resid = sum I - n * shift`` (int64); float frames store the
     float64 box mean and ``resid = sum (I - mean)``. ``m2`` is the sum of
     squared deviations from the box mean and ``inv_sd = 1 / sqrt(m2)`` (NaN
-    where the variance is zero or undefined), both float64. Entries of boxes that are
-    not ``active`` are meaningless.
+    where the variance is zero or undefined), both float64. Entries of boxes
+    that are not ``active`` are meaningless.
+
+    Statistics of integer frames may be *pending* (``frame_box_stats(...,
+    lazy=True)``, the default): they hold a reference to the frame and are
+    computed exactly once, either inside the first :func:`pair_correlation`
+    that has this frame as its later frame ``b`` (fused with that pair's cross
+    sums: one pass over both frames) or on first access to the arrays or
+    :meth:`compute`.
     """
 
-    shape: tuple[int, int]
-    dtype: np.dtype
-    box: int
-    active: np.ndarray
-    shift: np.ndarray
-    resid: np.ndarray
-    m2: np.ndarray
-    inv_sd: np.ndarray
+    __slots__ = ("shape", "dtype", "box", "active", "_shift", "_resid", "_m2", "_inv_sd", "_frame")
+
+    def __init__(self, shape, dtype, box, active, shift, resid, m2, inv_sd, frame=None):
+        self.shape = shape
+        self.dtype = dtype
+        self.box = box
+        self.active = active
+        self._shift, self._resid, self._m2, self._inv_sd = shift, resid, m2, inv_sd
+        self._frame = frame  # not None while pending
+
+    @property
+    def pending(self) -> bool:
+        """True until the sums have been computed."""
+        return self._frame is not None
+
+    def compute(self) -> "BoxStats":
+        """Compute pending sums now (no-op otherwise); returns ``self``."""
+        if self._frame is not None:
+            _k.frame_stats_int(
+                self._frame, self.box, self.active, numba.get_num_threads(),
+                self._shift, self._resid, self._m2, self._inv_sd,
+            )
+            self._frame = None
+        return self
+
+    @property
+    def shift(self) -> np.ndarray:
+        return self.compute()._shift
+
+    @property
+    def resid(self) -> np.ndarray:
+        return self.compute()._resid
+
+    @property
+    def m2(self) -> np.ndarray:
+        return self.compute()._m2
+
+    @property
+    def inv_sd(self) -> np.ndarray:
+        return self.compute()._inv_sd
+
+    def __repr__(self) -> str:
+        state = "pending" if self.pending else "computed"
+        return f"BoxStats({self.shape[0]}x{self.shape[1]} {self.dtype}, box={self.box}, {int(self.active.sum())} active boxes, {state})"
+
+
+def _same_buffer(x: np.ndarray, y: np.ndarray) -> bool:
+    """True when ``x`` and ``y`` view exactly the same memory with the same layout."""
+    return (
+        x.shape == y.shape
+        and x.strides == y.strides
+        and x.dtype == y.dtype
+        and x.__array_interface__["data"][0] == y.__array_interface__["data"][0]
+    )
 
 
 def _as_frame(x, name: str) -> np.ndarray:
@@ -124,7 +174,7 @@ def _check_exact(dtype: np.dtype, box: int) -> None:
         raise InputError(f"box: {box} px is too large for exact {dtype} sums (box^2 * max^2 must stay below 2^63)")
 
 
-def frame_box_stats(frame: np.ndarray, *, box: int, active: np.ndarray) -> BoxStats:
+def frame_box_stats(frame: np.ndarray, *, box: int, active: np.ndarray, lazy: bool = True) -> BoxStats:
     """Per-box sums of one frame, computed only where ``active``.
 
     Parameters
@@ -136,6 +186,12 @@ def frame_box_stats(frame: np.ndarray, *, box: int, active: np.ndarray) -> BoxSt
     active : ndarray of bool, shape (H // box, W // box)
         Boxes to compute; the others are not touched at all, so a frame whose
         analysed region is a quarter of the image costs about a quarter.
+    lazy : bool, default True
+        For integer frames, defer the sums: they are computed once, fused
+        into the first :func:`pair_correlation` that has this frame as ``b``
+        (one pass over both frames instead of 1.5), or on first access. The
+        frame must not be modified in place until then. Float frames are
+        always computed at once.
 
     Returns
     -------
@@ -152,18 +208,17 @@ def frame_box_stats(frame: np.ndarray, *, box: int, active: np.ndarray) -> BoxSt
     box = _check_box(box, frame.shape)
     grid = (frame.shape[0] // box, frame.shape[1] // box)
     active = _check_active(active, grid)
-    nthreads = numba.get_num_threads()
     m2 = np.full(grid, np.nan)
     inv_sd = np.full(grid, np.nan)
     if frame.dtype in _INT:
         _check_exact(frame.dtype, box)
         shift = np.zeros(grid, dtype=np.int64)
         resid = np.zeros(grid, dtype=np.int64)
-        _k.frame_stats_int(frame, box, active, nthreads, shift, resid, m2, inv_sd)
-    else:
-        shift = np.full(grid, np.nan)
-        resid = np.full(grid, np.nan)
-        _k.frame_stats_float(frame, box, active, nthreads, shift, resid, m2, inv_sd)
+        stats = BoxStats(frame.shape, frame.dtype, box, active.copy(), shift, resid, m2, inv_sd, frame)
+        return stats if lazy else stats.compute()
+    shift = np.full(grid, np.nan)
+    resid = np.full(grid, np.nan)
+    _k.frame_stats_float(frame, box, active, numba.get_num_threads(), shift, resid, m2, inv_sd)
     return BoxStats(frame.shape, frame.dtype, box, active.copy(), shift, resid, m2, inv_sd)
 
 
@@ -176,7 +231,7 @@ def pair_correlation(
     ----------
     a, b : ndarray, shape (H, W)
         The two frames (same shape and dtype), exactly those the statistics
-        were computed from.
+        were computed from (and not modified since).
     stats_a, stats_b : BoxStats
         Statistics of ``a`` and ``b`` computed with the same ``box`` on (at
         least) the ``active`` boxes.
@@ -214,10 +269,19 @@ def pair_correlation(
     g = np.full(grid, np.nan)
     nthreads = numba.get_num_threads()
     if a.dtype in _INT:
-        _k.pair_int(
-            a, b, box, active, nthreads,
-            stats_a.shift, stats_a.resid, stats_a.inv_sd, stats_b.shift, stats_b.resid, stats_b.inv_sd, g,
-        )
+        sa = stats_a.compute()
+        if stats_b.pending and _same_buffer(stats_b._frame, b) and np.array_equal(stats_b.active, active):
+            # one pass over both frames: b's sums fused with the cross sums
+            _k.pair_int_fused(
+                a, b, box, active, nthreads, sa._shift, sa._resid, sa._inv_sd,
+                stats_b._shift, stats_b._resid, stats_b._m2, stats_b._inv_sd, g,
+            )
+            stats_b._frame = None
+        else:
+            sb = stats_b.compute()
+            _k.pair_int(
+                a, b, box, active, nthreads, sa._shift, sa._resid, sa._inv_sd, sb._shift, sb._resid, sb._inv_sd, g
+            )
     else:
         _k.pair_float(
             a, b, box, active, nthreads,

@@ -30,6 +30,10 @@ float64 quotient whose magnitude is at most ``sqrt(M2a M2b)`` (``|r|/n <= 1/2``
 forces ``M2 >= r^2 / n`` for integer data), so g_I carries an error of a few
 ulp whatever the offset, and a constant box gives ``M2 == 0`` exactly.
 
+:func:`pair_int_fused` computes the sums of the later frame ``b`` in the same
+pass as the cross sums (used by the wrapper when ``b``'s statistics are still
+pending): each frame is then read once per pair instead of 1.5 times.
+
 Float frames (float32, float64) use a per-box two-pass form: pass 1 gives the
 box mean ``m`` and the box min/max (constant boxes are detected exactly);
 pass 2 gives ``R = sum (I - m)`` and ``Q = sum (I - m)^2``, so that
@@ -49,6 +53,7 @@ __all__ = [
     "frame_stats_int",
     "frame_stats_float",
     "pair_int",
+    "pair_int_fused",
     "pair_float",
     "sum_two_frames",
 ]
@@ -167,6 +172,41 @@ def _dot1(a0, b0, s, init):
     else:
         for c in range(s.shape[0]):
             s[c] += np.int64(a0[c]) * np.int64(b0[c])
+
+
+@jit
+def _fused4(a0, a1, a2, a3, b0, b1, b2, b3, s, t1, t2, init):
+    """Column sums of I*J, J and J^2 over four rows (exact int64); ``init`` overwrites."""
+    if init:
+        for c in range(s.shape[0]):
+            x0, x1, x2, x3 = np.int64(a0[c]), np.int64(a1[c]), np.int64(a2[c]), np.int64(a3[c])
+            y0, y1, y2, y3 = np.int64(b0[c]), np.int64(b1[c]), np.int64(b2[c]), np.int64(b3[c])
+            s[c] = (x0 * y0 + x1 * y1) + (x2 * y2 + x3 * y3)
+            t1[c] = (y0 + y1) + (y2 + y3)
+            t2[c] = (y0 * y0 + y1 * y1) + (y2 * y2 + y3 * y3)
+    else:
+        for c in range(s.shape[0]):
+            x0, x1, x2, x3 = np.int64(a0[c]), np.int64(a1[c]), np.int64(a2[c]), np.int64(a3[c])
+            y0, y1, y2, y3 = np.int64(b0[c]), np.int64(b1[c]), np.int64(b2[c]), np.int64(b3[c])
+            s[c] += (x0 * y0 + x1 * y1) + (x2 * y2 + x3 * y3)
+            t1[c] += (y0 + y1) + (y2 + y3)
+            t2[c] += (y0 * y0 + y1 * y1) + (y2 * y2 + y3 * y3)
+
+
+@jit
+def _fused1(a0, b0, s, t1, t2, init):
+    if init:
+        for c in range(s.shape[0]):
+            x0, y0 = np.int64(a0[c]), np.int64(b0[c])
+            s[c] = x0 * y0
+            t1[c] = y0
+            t2[c] = y0 * y0
+    else:
+        for c in range(s.shape[0]):
+            x0, y0 = np.int64(a0[c]), np.int64(b0[c])
+            s[c] += x0 * y0
+            t1[c] += y0
+            t2[c] += y0 * y0
 
 
 @jit
@@ -322,6 +362,65 @@ def _finish_pair_int(S12, n, inv_n, qa, ra, isa, qb, rb, isb, g):
         z, w = qb[j], rb[j]
         cov = np.float64(S12[j] - n * x * z - x * w - z * p) - np.float64(p * w) * inv_n
         g[j] = cov * isa[j] * isb[j]
+
+
+@jit(parallel=True)
+def pair_int_fused(a, b, box, active, nthreads, qa, ra, isa, qb, rb, m2b, isb, g):
+    """:func:`pair_int` fused with :func:`frame_stats_int` of ``b``: one pass over both frames.
+
+    Fills ``qb, rb, m2b, isb`` (b's statistics, as :func:`frame_stats_int`
+    would) and ``g`` for every active box; entries of inactive boxes are left
+    untouched. Reading each frame once per pair instead of 1.5 times.
+    """
+    n = box * box
+    inv_n = 1.0 / n
+    ny, nx = active.shape
+    width = nx * box
+    rows = _active_rows(active)
+    nrows = rows.shape[0]
+    for t in numba.prange(nthreads):
+        s = np.zeros(width, dtype=np.int64)
+        t1 = np.zeros(width, dtype=np.int64)
+        t2 = np.zeros(width, dtype=np.int64)
+        bs = np.zeros(nx, dtype=np.int64)
+        b1 = np.zeros(nx, dtype=np.int64)
+        b2 = np.zeros(nx, dtype=np.int64)
+        starts = np.empty(nx, dtype=np.int64)
+        stops = np.empty(nx, dtype=np.int64)
+        for k in range(t, nrows, nthreads):
+            i = rows[k]
+            nruns = _runs(active[i], box, starts, stops)
+            y = i * box
+            yend = y + box
+            init = True
+            while y + 4 <= yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _fused4(
+                        a[y, p:e], a[y + 1, p:e], a[y + 2, p:e], a[y + 3, p:e],
+                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e],
+                        s[p:e], t1[p:e], t2[p:e], init,
+                    )
+                init = False
+                y += 4
+            while y < yend:
+                for u in range(nruns):
+                    p, e = starts[u], stops[u]
+                    _fused1(a[y, p:e], b[y, p:e], s[p:e], t1[p:e], t2[p:e], init)
+                init = False
+                y += 1
+            for u in range(nruns):
+                j0, j1 = starts[u] // box, stops[u] // box
+                _box_sums(s, box, j0, j1, bs)
+                _box_sums(t1, box, j0, j1, b1)
+                _box_sums(t2, box, j0, j1, b2)
+                _finish_stats_int(
+                    b1[j0:j1], b2[j0:j1], n, inv_n, qb[i, j0:j1], rb[i, j0:j1], m2b[i, j0:j1], isb[i, j0:j1]
+                )
+                _finish_pair_int(
+                    bs[j0:j1], n, inv_n, qa[i, j0:j1], ra[i, j0:j1], isa[i, j0:j1],
+                    qb[i, j0:j1], rb[i, j0:j1], isb[i, j0:j1], g[i, j0:j1],
+                )
 
 
 # --------------------------------------------------------------------------- float frames

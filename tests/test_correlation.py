@@ -217,6 +217,53 @@ def test_active_subset_of_stats(rng):
     assert np.isnan(g[~sub]).all() and np.max(np.abs(g[sub] - ref[sub])) <= TOL
 
 
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16])
+@pytest.mark.parametrize("box", [2, 3, 5, 8, 16])
+def test_lazy_fused_equals_eager(rng, dtype, box):
+    """Pending statistics fused into the pair give bit-identical statistics and maps."""
+    f = [pair_of(rng, (7 * box + 1, 9 * box + 2), dtype)[k % 2] for k in range(3)]
+    grid = (f[0].shape[0] // box, f[0].shape[1] // box)
+    active = rng.random(grid) < 0.7
+    eager = [frame_box_stats(x, box=box, active=active, lazy=False) for x in f]
+    lazy = [frame_box_stats(x, box=box, active=active) for x in f]
+    assert all(st.pending for st in lazy) and not any(st.pending for st in eager)
+    for k in (1, 2):
+        ge = pair_correlation(f[k - 1], f[k], eager[k - 1], eager[k], box=box, active=active)
+        gl = pair_correlation(f[k - 1], f[k], lazy[k - 1], lazy[k], box=box, active=active)
+        assert not lazy[k].pending  # computed by the fused pass
+        np.testing.assert_array_equal(ge, gl)
+        assert_matches(gl, np.where(active, naive.correlation_map(f[k - 1], f[k], box), np.nan))
+    for e, la in zip(eager, lazy):
+        for name in ("shift", "resid", "m2", "inv_sd"):
+            np.testing.assert_array_equal(getattr(e, name)[active], getattr(la, name)[active])
+
+
+def test_lazy_fallbacks(rng):
+    """No fusion when b is another buffer or the pair's active boxes differ: still correct."""
+    a, b = pair_of(rng, (64, 64), np.uint16)
+    c = pair_of(rng, (64, 64), np.uint16)[0]
+    full = np.ones((4, 4), bool)
+    sub = np.zeros((4, 4), bool)
+    sub[1:3, :] = True
+    ref_ab, ref_bc = naive.correlation_map(a, b, 16), naive.correlation_map(b, c, 16)
+    sa, sb, sc = (frame_box_stats(x, box=16, active=full) for x in (a, b, c))
+    g = pair_correlation(a, b, sa, sb, box=16, active=sub)  # subset: b's stats must cover all boxes
+    assert_matches(g, np.where(sub, ref_ab, np.nan))
+    assert_matches(pair_correlation(b, c.copy(), sb, sc, box=16, active=full), ref_bc)  # b is a copy
+    assert not sc.pending
+    assert "computed" in repr(sc)
+
+
+def test_pending_stats_materialise_on_access(rng):
+    a = pair_of(rng, (32, 48), np.uint16)[0]
+    st = frame_box_stats(a, box=16, active=np.ones((2, 3), bool))
+    assert st.pending and "pending" in repr(st)
+    m2 = st.m2
+    assert not st.pending and np.isfinite(m2).all()
+    ref = ((a.astype(float).reshape(2, 16, 3, 16) - a.astype(float).reshape(2, 16, 3, 16).mean(axis=(1, 3), keepdims=True)) ** 2).sum(axis=(1, 3))
+    np.testing.assert_allclose(m2, ref, rtol=1e-15)
+
+
 # --------------------------------------------------------------------------- invariants
 
 

@@ -103,7 +103,11 @@ def main(argv=None) -> int:
     p.add_argument("--slow-pairs", type=int, default=3, help="pairs per repeat for NumPy and OpenCV")
     p.add_argument("--box", type=int, default=16)
     p.add_argument("--size", type=int, default=2048)
+    p.add_argument("--threads", type=int, default=None, help="Numba threads (default: all)")
     args = p.parse_args(argv)
+    if args.threads:
+        numba.set_num_threads(args.threads)
+        cv2.setNumThreads(args.threads)
 
     box, nf = args.box, args.frames
     frames = make_frames(nf, (args.size, args.size), 0)

@@ -5,9 +5,11 @@ Numba kernel of :mod:`dwspipe.kernels.correlation` (see that module for the
 streaming layout and the exactness argument).
 
 Streaming use (what :func:`dwspipe.process` does): every frame's per-box sums
-are computed once with :func:`frame_box_stats` and reused by the two pairs the
-frame belongs to; each pair then costs one cross-sum with
-:func:`pair_correlation`. :func:`correlation_map` is the one-shot form.
+are computed once (:func:`frame_box_stats`) and reused by the two pairs the
+frame belongs to; each pair then adds one cross-sum (:func:`pair_correlation`).
+For integer frames the new frame's sums are by default computed lazily, in the
+same pass as the cross-sum of the pair that first uses them, so each pair
+reads both frames exactly once. :func:`correlation_map` is the one-shot form.
 
 Supported dtypes: uint8, uint16 (exact integer sums), float32, float64
 (two-pass form). One conversion rule for everything else: float16 becomes
@@ -20,6 +22,7 @@ are rejected.
 from __future__ import annotations
 
 import numbers
+
 import numba
 import numpy as np
 
@@ -140,7 +143,7 @@ def _as_pair(a, b) -> tuple[np.ndarray, np.ndarray]:
     if a.ndim == 2 and b.ndim == 2:
         if a.shape != b.shape:
             raise InputError(f"b: frame shape {b.shape} differs from a's shape {a.shape}")
-        if a.dtype != b.dtype:
+        if a.dtype.newbyteorder("=") != b.dtype.newbyteorder("="):
             raise InputError(f"b: frame dtype {b.dtype} differs from a's dtype {a.dtype}")
     return _as_frame(a, "a"), _as_frame(b, "b")
 

@@ -106,6 +106,8 @@ class BoxStats:
 
 def _same_buffer(x: np.ndarray, y: np.ndarray) -> bool:
     """True when ``x`` and ``y`` view exactly the same memory with the same layout."""
+    if x is y:
+        return True
     return (
         x.shape == y.shape
         and x.strides == y.strides
@@ -211,16 +213,17 @@ def frame_box_stats(frame: np.ndarray, *, box: int, active: np.ndarray, lazy: bo
     box = _check_box(box, frame.shape)
     grid = (frame.shape[0] // box, frame.shape[1] // box)
     active = _check_active(active, grid)
-    m2 = np.full(grid, np.nan)
-    inv_sd = np.full(grid, np.nan)
+    # entries of inactive boxes are never read: no need to fill them
+    m2 = np.empty(grid)
+    inv_sd = np.empty(grid)
     if frame.dtype in _INT:
         _check_exact(frame.dtype, box)
-        shift = np.zeros(grid, dtype=np.int64)
-        resid = np.zeros(grid, dtype=np.int64)
+        shift = np.empty(grid, dtype=np.int64)
+        resid = np.empty(grid, dtype=np.int64)
         stats = BoxStats(frame.shape, frame.dtype, box, active.copy(), shift, resid, m2, inv_sd, frame)
         return stats if lazy else stats.compute()
-    shift = np.full(grid, np.nan)
-    resid = np.full(grid, np.nan)
+    shift = np.empty(grid)
+    resid = np.empty(grid)
     _k.frame_stats_float(frame, box, active, numba.get_num_threads(), shift, resid, m2, inv_sd)
     return BoxStats(frame.shape, frame.dtype, box, active.copy(), shift, resid, m2, inv_sd)
 
@@ -259,6 +262,7 @@ def pair_correlation(
     box = _check_box(box, a.shape)
     grid = (a.shape[0] // box, a.shape[1] // box)
     active = _check_active(active, grid)
+    same_active = {}
     for name, st in (("stats_a", stats_a), ("stats_b", stats_b)):
         if not isinstance(st, BoxStats):
             raise InputError(f"{name}: expected BoxStats from frame_box_stats, got {type(st).__name__}")
@@ -267,13 +271,14 @@ def pair_correlation(
                 f"{name}: statistics of a {st.shape} {st.dtype} frame with box {st.box} do not match "
                 f"the {a.shape} {a.dtype} frames with box {box}"
             )
-        if np.any(active & ~st.active):
+        same_active[name] = np.array_equal(st.active, active)
+        if not same_active[name] and np.any(active & ~st.active):
             raise InputError(f"{name}: statistics were not computed for every active box")
     g = np.full(grid, np.nan)
     nthreads = numba.get_num_threads()
     if a.dtype in _INT:
         sa = stats_a.compute()
-        if stats_b.pending and _same_buffer(stats_b._frame, b) and np.array_equal(stats_b.active, active):
+        if stats_b.pending and same_active["stats_b"] and _same_buffer(stats_b._frame, b):
             # one pass over both frames: b's sums fused with the cross sums
             _k.pair_int_fused(
                 a, b, box, active, nthreads, sa._shift, sa._resid, sa._inv_sd,

@@ -106,130 +106,167 @@ def _zero(buf, starts, stops, nruns):
 @jit
 def _box_sums(col, box, j0, j1, out):
     """``out[j] = sum(col[j*box:(j+1)*box])`` for ``j0 <= j < j1``."""
+    ub = np.uint64(box)
     for j in range(j0, j1):
-        v = col[j * box : (j + 1) * box]
-        acc = v[0]
+        base = np.uint64(j) * ub
+        acc = col[base]
         for c in range(1, box):
-            acc += v[c]
+            acc += col[base + np.uint64(c)]
         out[j] = acc
 
 
+# Row sweeps. They take the 2-D frames, the first row ``y`` and the column run
+# ``[p, e)`` and index with unsigned integers: no array views are created per
+# call (each would cost reference counting) and no negative-index wraparound
+# is emitted, so the column loops vectorise even for short runs.
+
+
 @jit
-def _sq4(r0, r1, r2, r3, s1, s2, init):
-    """Column sums of I and I^2 over four rows (exact int64); ``init`` overwrites."""
+def _sq4(f, y, p, e, s1, s2, init):
+    """Column sums of I and I^2 over rows y..y+3 (exact int64); ``init`` overwrites."""
+    u0 = np.uint64(y)
+    u1, u2, u3 = u0 + np.uint64(1), u0 + np.uint64(2), u0 + np.uint64(3)
+    up = np.uint64(p)
     if init:
-        for c in range(s1.shape[0]):
-            v0 = np.int64(r0[c])
-            v1 = np.int64(r1[c])
-            v2 = np.int64(r2[c])
-            v3 = np.int64(r3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            v0, v1, v2, v3 = np.int64(f[u0, c]), np.int64(f[u1, c]), np.int64(f[u2, c]), np.int64(f[u3, c])
             s1[c] = (v0 + v1) + (v2 + v3)
             s2[c] = (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
     else:
-        for c in range(s1.shape[0]):
-            v0 = np.int64(r0[c])
-            v1 = np.int64(r1[c])
-            v2 = np.int64(r2[c])
-            v3 = np.int64(r3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            v0, v1, v2, v3 = np.int64(f[u0, c]), np.int64(f[u1, c]), np.int64(f[u2, c]), np.int64(f[u3, c])
             s1[c] += (v0 + v1) + (v2 + v3)
             s2[c] += (v0 * v0 + v1 * v1) + (v2 * v2 + v3 * v3)
 
 
 @jit
-def _sq1(r0, s1, s2, init):
+def _sq1(f, y, p, e, s1, s2, init):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
     if init:
-        for c in range(s1.shape[0]):
-            v0 = np.int64(r0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            v0 = np.int64(f[u0, c])
             s1[c] = v0
             s2[c] = v0 * v0
     else:
-        for c in range(s1.shape[0]):
-            v0 = np.int64(r0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            v0 = np.int64(f[u0, c])
             s1[c] += v0
             s2[c] += v0 * v0
 
 
 @jit
-def _dot4(a0, a1, a2, a3, b0, b1, b2, b3, s, init):
-    """Column sums of I*J over four rows (exact int64); ``init`` overwrites."""
+def _dot4(a, b, y, p, e, s, init):
+    """Column sums of I*J over rows y..y+3 (exact int64); ``init`` overwrites."""
+    u0 = np.uint64(y)
+    u1, u2, u3 = u0 + np.uint64(1), u0 + np.uint64(2), u0 + np.uint64(3)
+    up = np.uint64(p)
     if init:
-        for c in range(s.shape[0]):
-            s[c] = (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
-                np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            s[c] = (np.int64(a[u0, c]) * np.int64(b[u0, c]) + np.int64(a[u1, c]) * np.int64(b[u1, c])) + (
+                np.int64(a[u2, c]) * np.int64(b[u2, c]) + np.int64(a[u3, c]) * np.int64(b[u3, c])
             )
     else:
-        for c in range(s.shape[0]):
-            s[c] += (np.int64(a0[c]) * np.int64(b0[c]) + np.int64(a1[c]) * np.int64(b1[c])) + (
-                np.int64(a2[c]) * np.int64(b2[c]) + np.int64(a3[c]) * np.int64(b3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            s[c] += (np.int64(a[u0, c]) * np.int64(b[u0, c]) + np.int64(a[u1, c]) * np.int64(b[u1, c])) + (
+                np.int64(a[u2, c]) * np.int64(b[u2, c]) + np.int64(a[u3, c]) * np.int64(b[u3, c])
             )
 
 
 @jit
-def _dot1(a0, b0, s, init):
+def _dot1(a, b, y, p, e, s, init):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
     if init:
-        for c in range(s.shape[0]):
-            s[c] = np.int64(a0[c]) * np.int64(b0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            s[c] = np.int64(a[u0, c]) * np.int64(b[u0, c])
     else:
-        for c in range(s.shape[0]):
-            s[c] += np.int64(a0[c]) * np.int64(b0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            s[c] += np.int64(a[u0, c]) * np.int64(b[u0, c])
 
 
 @jit
-def _fused4(a0, a1, a2, a3, b0, b1, b2, b3, s, t1, t2, init):
-    """Column sums of I*J, J and J^2 over four rows (exact int64); ``init`` overwrites."""
+def _fused4(a, b, y, p, e, s, t1, t2, init):
+    """Column sums of I*J, J and J^2 over rows y..y+3 (exact int64); ``init`` overwrites."""
+    u0 = np.uint64(y)
+    u1, u2, u3 = u0 + np.uint64(1), u0 + np.uint64(2), u0 + np.uint64(3)
+    up = np.uint64(p)
     if init:
-        for c in range(s.shape[0]):
-            x0, x1, x2, x3 = np.int64(a0[c]), np.int64(a1[c]), np.int64(a2[c]), np.int64(a3[c])
-            y0, y1, y2, y3 = np.int64(b0[c]), np.int64(b1[c]), np.int64(b2[c]), np.int64(b3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            x0, x1, x2, x3 = np.int64(a[u0, c]), np.int64(a[u1, c]), np.int64(a[u2, c]), np.int64(a[u3, c])
+            y0, y1, y2, y3 = np.int64(b[u0, c]), np.int64(b[u1, c]), np.int64(b[u2, c]), np.int64(b[u3, c])
             s[c] = (x0 * y0 + x1 * y1) + (x2 * y2 + x3 * y3)
             t1[c] = (y0 + y1) + (y2 + y3)
             t2[c] = (y0 * y0 + y1 * y1) + (y2 * y2 + y3 * y3)
     else:
-        for c in range(s.shape[0]):
-            x0, x1, x2, x3 = np.int64(a0[c]), np.int64(a1[c]), np.int64(a2[c]), np.int64(a3[c])
-            y0, y1, y2, y3 = np.int64(b0[c]), np.int64(b1[c]), np.int64(b2[c]), np.int64(b3[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            x0, x1, x2, x3 = np.int64(a[u0, c]), np.int64(a[u1, c]), np.int64(a[u2, c]), np.int64(a[u3, c])
+            y0, y1, y2, y3 = np.int64(b[u0, c]), np.int64(b[u1, c]), np.int64(b[u2, c]), np.int64(b[u3, c])
             s[c] += (x0 * y0 + x1 * y1) + (x2 * y2 + x3 * y3)
             t1[c] += (y0 + y1) + (y2 + y3)
             t2[c] += (y0 * y0 + y1 * y1) + (y2 * y2 + y3 * y3)
 
 
 @jit
-def _fused1(a0, b0, s, t1, t2, init):
+def _fused1(a, b, y, p, e, s, t1, t2, init):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
     if init:
-        for c in range(s.shape[0]):
-            x0, y0 = np.int64(a0[c]), np.int64(b0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            x0, y0 = np.int64(a[u0, c]), np.int64(b[u0, c])
             s[c] = x0 * y0
             t1[c] = y0
             t2[c] = y0 * y0
     else:
-        for c in range(s.shape[0]):
-            x0, y0 = np.int64(a0[c]), np.int64(b0[c])
+        for k in range(np.uint64(e - p)):
+            c = up + k
+            x0, y0 = np.int64(a[u0, c]), np.int64(b[u0, c])
             s[c] += x0 * y0
             t1[c] += y0
             t2[c] += y0 * y0
 
 
 @jit
-def _sum_minmax(r0, s, mn, mx):
-    for c in range(s.shape[0]):
-        v = np.float64(r0[c])
+def _sum_minmax(f, y, p, e, s, mn, mx):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
+    for k in range(np.uint64(e - p)):
+        c = up + k
+        v = np.float64(f[u0, c])
         s[c] += v
         mn[c] = min(mn[c], v)
         mx[c] = max(mx[c], v)
 
 
 @jit
-def _dev2(r0, m, s1, s2):
-    for c in range(s1.shape[0]):
-        d = r0[c] - m[c]
+def _dev2(f, y, p, e, m, s1, s2):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
+    for k in range(np.uint64(e - p)):
+        c = up + k
+        d = f[u0, c] - m[c]
         s1[c] += d
         s2[c] += d * d
 
 
 @jit
-def _devdot(a0, b0, ma, mb, s):
-    for c in range(s.shape[0]):
-        s[c] += (a0[c] - ma[c]) * (b0[c] - mb[c])
+def _devdot(a, b, y, p, e, ma, mb, s):
+    u0 = np.uint64(y)
+    up = np.uint64(p)
+    for k in range(np.uint64(e - p)):
+        c = up + k
+        s[c] += (a[u0, c] - ma[c]) * (b[u0, c] - mb[c])
 
 
 # --------------------------------------------------------------------------- integer frames
@@ -274,36 +311,35 @@ def frame_stats_int(frame, box, active, nthreads, q, r, m2, isd):
             while y + 4 <= yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _sq4(frame[y, p:e], frame[y + 1, p:e], frame[y + 2, p:e], frame[y + 3, p:e], c1[p:e], c2[p:e], init)
+                    _sq4(frame, y, p, e, c1, c2, init)
                 init = False
                 y += 4
             while y < yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _sq1(frame[y, p:e], c1[p:e], c2[p:e], init)
+                    _sq1(frame, y, p, e, c1, c2, init)
                 init = False
                 y += 1
             for u in range(nruns):
                 j0, j1 = starts[u] // box, stops[u] // box
                 _box_sums(c1, box, j0, j1, b1)
                 _box_sums(c2, box, j0, j1, b2)
-                _finish_stats_int(
-                    b1[j0:j1], b2[j0:j1], n, inv_n, q[i, j0:j1], r[i, j0:j1], m2[i, j0:j1], isd[i, j0:j1]
-                )
+                _finish_stats_int(b1, b2, n, inv_n, i, j0, j1, q, r, m2, isd)
 
 
 @jit
-def _finish_stats_int(S1, S2, n, inv_n, q, r, m2, isd):
-    """Exact centred second moment around the nearest-integer mean (vectorisable)."""
-    for j in range(S1.shape[0]):
-        # any integer within 1/2 (+ rounding) of the mean is fine: the rest is exact
-        qq = np.int64(S1[j] * inv_n + 0.5)
-        rr = S1[j] - n * qq
-        v = np.float64(S2[j] - n * qq * qq - 2 * qq * rr) - np.float64(rr * rr) * inv_n
-        q[j] = qq
-        r[j] = rr
-        m2[j] = v
-        isd[j] = 1.0 / np.sqrt(v) if v > 0.0 else np.nan
+def _finish_stats_int(S1, S2, n, inv_n, i, j0, j1, q, r, m2, isd):
+    """Exact centred second moment of boxes (i, j0..j1-1) around the nearest-integer mean."""
+    ui = np.uint64(i)
+    for jj in range(np.uint64(j0), np.uint64(j1)):
+        # any integer within 1/2 (+ rounding) of the mean will do: the rest is exact
+        qq = np.int64(S1[jj] * inv_n + 0.5)
+        rr = S1[jj] - n * qq
+        v = np.float64(S2[jj] - n * qq * qq - 2 * qq * rr) - np.float64(rr * rr) * inv_n
+        q[ui, jj] = qq
+        r[ui, jj] = rr
+        m2[ui, jj] = v
+        isd[ui, jj] = 1.0 / np.sqrt(v) if v > 0.0 else np.nan
 
 
 @jit(parallel=True)
@@ -333,35 +369,30 @@ def pair_int(a, b, box, active, nthreads, qa, ra, isa, qb, rb, isb, g):
             while y + 4 <= yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _dot4(
-                        a[y, p:e], a[y + 1, p:e], a[y + 2, p:e], a[y + 3, p:e],
-                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e], s[p:e], init,
-                    )
+                    _dot4(a, b, y, p, e, s, init)
                 init = False
                 y += 4
             while y < yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _dot1(a[y, p:e], b[y, p:e], s[p:e], init)
+                    _dot1(a, b, y, p, e, s, init)
                 init = False
                 y += 1
             for u in range(nruns):
                 j0, j1 = starts[u] // box, stops[u] // box
                 _box_sums(s, box, j0, j1, bs)
-                _finish_pair_int(
-                    bs[j0:j1], n, inv_n, qa[i, j0:j1], ra[i, j0:j1], isa[i, j0:j1],
-                    qb[i, j0:j1], rb[i, j0:j1], isb[i, j0:j1], g[i, j0:j1],
-                )
+                _finish_pair_int(bs, n, inv_n, i, j0, j1, qa, ra, isa, qb, rb, isb, g)
 
 
 @jit
-def _finish_pair_int(S12, n, inv_n, qa, ra, isa, qb, rb, isb, g):
-    """Exact centred cross moment, scaled by both inverse deviations (vectorisable)."""
-    for j in range(S12.shape[0]):
-        x, p = qa[j], ra[j]
-        z, w = qb[j], rb[j]
-        cov = np.float64(S12[j] - n * x * z - x * w - z * p) - np.float64(p * w) * inv_n
-        g[j] = cov * isa[j] * isb[j]
+def _finish_pair_int(S12, n, inv_n, i, j0, j1, qa, ra, isa, qb, rb, isb, g):
+    """Exact centred cross moment of boxes (i, j0..j1-1), scaled by both inverse deviations."""
+    ui = np.uint64(i)
+    for jj in range(np.uint64(j0), np.uint64(j1)):
+        x, p = qa[ui, jj], ra[ui, jj]
+        z, w = qb[ui, jj], rb[ui, jj]
+        cov = np.float64(S12[jj] - n * x * z - x * w - z * p) - np.float64(p * w) * inv_n
+        g[ui, jj] = cov * isa[ui, jj] * isb[ui, jj]
 
 
 @jit(parallel=True)
@@ -396,17 +427,13 @@ def pair_int_fused(a, b, box, active, nthreads, qa, ra, isa, qb, rb, m2b, isb, g
             while y + 4 <= yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _fused4(
-                        a[y, p:e], a[y + 1, p:e], a[y + 2, p:e], a[y + 3, p:e],
-                        b[y, p:e], b[y + 1, p:e], b[y + 2, p:e], b[y + 3, p:e],
-                        s[p:e], t1[p:e], t2[p:e], init,
-                    )
+                    _fused4(a, b, y, p, e, s, t1, t2, init)
                 init = False
                 y += 4
             while y < yend:
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _fused1(a[y, p:e], b[y, p:e], s[p:e], t1[p:e], t2[p:e], init)
+                    _fused1(a, b, y, p, e, s, t1, t2, init)
                 init = False
                 y += 1
             for u in range(nruns):
@@ -414,13 +441,8 @@ def pair_int_fused(a, b, box, active, nthreads, qa, ra, isa, qb, rb, m2b, isb, g
                 _box_sums(s, box, j0, j1, bs)
                 _box_sums(t1, box, j0, j1, b1)
                 _box_sums(t2, box, j0, j1, b2)
-                _finish_stats_int(
-                    b1[j0:j1], b2[j0:j1], n, inv_n, qb[i, j0:j1], rb[i, j0:j1], m2b[i, j0:j1], isb[i, j0:j1]
-                )
-                _finish_pair_int(
-                    bs[j0:j1], n, inv_n, qa[i, j0:j1], ra[i, j0:j1], isa[i, j0:j1],
-                    qb[i, j0:j1], rb[i, j0:j1], isb[i, j0:j1], g[i, j0:j1],
-                )
+                _finish_stats_int(b1, b2, n, inv_n, i, j0, j1, qb, rb, m2b, isb)
+                _finish_pair_int(bs, n, inv_n, i, j0, j1, qa, ra, isa, qb, rb, isb, g)
 
 
 # --------------------------------------------------------------------------- float frames
@@ -462,7 +484,7 @@ def frame_stats_float(frame, box, active, nthreads, mean, resid, m2, isd):
             for y in range(y0, y0 + box):
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _sum_minmax(frame[y, p:e], s1[p:e], mn[p:e], mx[p:e])
+                    _sum_minmax(frame, y, p, e, s1, mn, mx)
             for u in range(nruns):
                 for j in range(starts[u] // box, stops[u] // box):
                     a1 = 0.0
@@ -488,7 +510,7 @@ def frame_stats_float(frame, box, active, nthreads, mean, resid, m2, isd):
             for y in range(y0, y0 + box):
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _dev2(frame[y, p:e], m[p:e], s1[p:e], s2[p:e])
+                    _dev2(frame, y, p, e, m, s1, s2)
             for u in range(nruns):
                 for j in range(starts[u] // box, stops[u] // box):
                     a1 = 0.0
@@ -535,7 +557,7 @@ def pair_float(a, b, box, active, nthreads, mean_a, resid_a, isa, mean_b, resid_
             for y in range(i * box, (i + 1) * box):
                 for u in range(nruns):
                     p, e = starts[u], stops[u]
-                    _devdot(a[y, p:e], b[y, p:e], ma[p:e], mb[p:e], s[p:e])
+                    _devdot(a, b, y, p, e, ma, mb, s)
             for u in range(nruns):
                 for j in range(starts[u] // box, stops[u] // box):
                     a12 = 0.0

@@ -124,23 +124,27 @@ def main(argv=None) -> int:
     err_cv = float(np.nanmax(np.abs(opencv_route(frames[0], frames[1], box) - ref)))
     sum_two_frames(frames[0], frames[1], out)
 
-    state = {"k": 0}
-
     def streaming(active, lazy=True):
+        # each method carries its own position and the last frame's statistics over
+        # from one repeat to the next, exactly as a pipeline streaming a long sequence
+        state = {"k": 0, "st": frame_box_stats(frames[0], box=box, active=active, lazy=False)}
+
         def run(npairs):
-            k = state["k"]
-            st = frame_box_stats(frames[k % nf], box=box, active=active, lazy=lazy)
+            k, st = state["k"], state["st"]
             t0 = time.perf_counter()
             for _ in range(npairs):
                 k += 1
                 nxt = frame_box_stats(frames[k % nf], box=box, active=active, lazy=lazy)
                 pair_correlation(frames[(k - 1) % nf], frames[k % nf], st, nxt, box=box, active=active)
                 st = nxt
-            state["k"] = k
-            return (time.perf_counter() - t0) / npairs
+            dt = time.perf_counter() - t0
+            state["k"], state["st"] = k, st
+            return dt / npairs
         return run
 
     def per_pair(fn):
+        state = {"k": 0}
+
         def run(npairs):
             k = state["k"]
             t0 = time.perf_counter()

@@ -9,8 +9,10 @@ shared; medians over repeats are reported):
   (the new frame's sums are fused into the pair's pass);
 - ``dwspipe eager stats``: the same with ``lazy=False`` (a separate pass for the
   new frame's sums), for comparison;
-- ``dwspipe quarter ring`` / ``dwspipe quarter quadrant``: the same with an
-  analysed region of a quarter of the boxes (an annulus; one image quadrant);
+- ``dwspipe quarter ...``: the same with an analysed region of a quarter of the
+  boxes: an annulus centred on the image (two short arcs per box row, the
+  hardest case), an annulus centred on a corner (a quarter cell, like the
+  sample data: one arc per box row), one image quadrant;
 - ``numpy``: a vectorised two-pass NumPy reference (reshape into boxes);
 - ``opencv``: ``cv2.resize(..., INTER_AREA)`` box means of I, J, I^2, J^2, IJ
   (float32), then ``cov / sqrt(var var)``;
@@ -77,6 +79,17 @@ def quarter_ring(grid):
     return (r >= r_in) & (r <= r_out)
 
 
+def quarter_corner_annulus(grid):
+    """An annulus centred on the top-left corner (a quarter cell, as the sample data) holding a quarter of the boxes."""
+    ny, nx = grid
+    y, x = np.mgrid[0:ny, 0:nx]
+    r = np.hypot(y + 0.5, x + 0.5)
+    r_in = 0.5 * min(ny, nx)
+    order = np.sort(r[r >= r_in])
+    r_out = order[int(0.25 * ny * nx) - 1]
+    return (r >= r_in) & (r <= r_out)
+
+
 def quarter_quadrant(grid):
     ny, nx = grid
     act = np.zeros(grid, dtype=bool)
@@ -113,7 +126,12 @@ def main(argv=None) -> int:
     frames = make_frames(nf, (args.size, args.size), 0)
     grid = (args.size // box, args.size // box)
     full = np.ones(grid, dtype=bool)
-    regions = {"dwspipe": full, "dwspipe quarter ring": quarter_ring(grid), "dwspipe quarter quadrant": quarter_quadrant(grid)}
+    regions = {
+        "dwspipe": full,
+        "dwspipe quarter ring": quarter_ring(grid),
+        "dwspipe quarter corner ring": quarter_corner_annulus(grid),
+        "dwspipe quarter quadrant": quarter_quadrant(grid),
+    }
     out = np.zeros(args.size, dtype=np.uint32)
 
     # compile and check agreement once
@@ -191,6 +209,7 @@ def main(argv=None) -> int:
     row("speed-up vs opencv", "opencv", "dwspipe", TARGETS["opencv"], ">=")
     row("cost / roofline", "dwspipe", "roofline", TARGETS["roofline"], "<=")
     row("quarter ring / full", "dwspipe quarter ring", "dwspipe", TARGETS["quarter"], "<=")
+    row("quarter corner ring / full", "dwspipe quarter corner ring", "dwspipe", TARGETS["quarter"], "<=")
     row("quarter quadrant / full", "dwspipe quarter quadrant", "dwspipe", TARGETS["quarter"], "<=")
     row("eager stats / roofline", "dwspipe eager stats", "roofline", TARGETS["roofline"], "<=")
     print(f"max |g - numpy two-pass|: dwspipe {err_kernel:.2e}, opencv float32 route {err_cv:.2e}")

@@ -16,7 +16,8 @@ shared; medians over repeats are reported):
 - ``numpy``: a vectorised two-pass NumPy reference (reshape into boxes);
 - ``opencv``: ``cv2.resize(..., INTER_AREA)`` box means of I, J, I^2, J^2, IJ
   (float32), then ``cov / sqrt(var var)``;
-- ``roofline``: one parallel Numba pass that only sums both frames.
+- ``roofline``: one parallel Numba pass that only sums both frames (contiguous
+  row blocks per thread, per-column sums: the cheapest loop reading every pixel).
 
 All methods cycle over more frames than fit in the 32 MiB L3 cache (default 12
 frames = 96 MiB), as a real sequence does. Run::
@@ -132,7 +133,7 @@ def main(argv=None) -> int:
         "dwspipe quarter corner ring": quarter_corner_annulus(grid),
         "dwspipe quarter quadrant": quarter_quadrant(grid),
     }
-    out = np.zeros(args.size, dtype=np.uint32)
+    out = np.zeros(numba.get_num_threads(), dtype=np.uint64)
 
     # compile and check agreement once
     g = pair_correlation(frames[0], frames[1], frame_box_stats(frames[0], box=box, active=full),
@@ -140,7 +141,7 @@ def main(argv=None) -> int:
     ref = numpy_reference(frames[0], frames[1], box)
     err_kernel = float(np.nanmax(np.abs(g - ref)))
     err_cv = float(np.nanmax(np.abs(opencv_route(frames[0], frames[1], box) - ref)))
-    sum_two_frames(frames[0], frames[1], out)
+    sum_two_frames(frames[0], frames[1], numba.get_num_threads(), out)
 
     def streaming(active, lazy=True):
         # each method carries its own position and the last frame's statistics over
@@ -177,7 +178,7 @@ def main(argv=None) -> int:
     methods["dwspipe eager stats"] = (streaming(full, lazy=False), args.pairs)
     methods["numpy"] = (per_pair(lambda a, b: numpy_reference(a, b, box)), args.slow_pairs)
     methods["opencv"] = (per_pair(lambda a, b: opencv_route(a, b, box)), args.slow_pairs)
-    methods["roofline"] = (per_pair(lambda a, b: sum_two_frames(a, b, out)), args.pairs)
+    methods["roofline"] = (per_pair(lambda a, b: sum_two_frames(a, b, numba.get_num_threads(), out)), args.pairs)
 
     times = {name: [] for name in methods}
     for _ in range(args.repeats):

@@ -8,10 +8,11 @@ without reassociating any floating-point sum), then reduce the columns of each
 box. Only the columns of *active* boxes are touched: inactive boxes cost
 nothing.
 
-Work is split across ``nthreads`` threads by interleaving the box rows that
-contain at least one active box (thread ``t`` takes active box rows ``t, t + T,
-...``), so an annulus or a quadrant is balanced between threads. Each thread
-owns its column buffers and writes only the output rows of its own box rows.
+Work is split across ``nthreads`` threads in contiguous blocks of the box rows
+that contain at least one active box, cut so that every thread gets about the
+same number of active boxes (an annulus or a quadrant is balanced) and streams
+through consecutive memory. Each thread owns its column buffers and writes
+only the output rows of its own box rows.
 
 Integer frames (uint8, uint16) use raw sums ``S1 = sum I``, ``S2 = sum I^2``
 and ``S12 = sum I*J``, accumulated exactly in int64 (every partial sum is at
@@ -75,6 +76,32 @@ def _active_rows(active):
                 k += 1
                 break
     return rows[:k]
+
+
+@jit
+def _split(rows, active, nthreads):
+    """Contiguous blocks of ``rows`` with about equal numbers of active boxes, one per thread.
+
+    Returns ``bounds`` (nthreads + 1,): thread t takes ``rows[bounds[t]:bounds[t + 1]]``.
+    Contiguous blocks keep each thread streaming through consecutive memory.
+    """
+    nrows = rows.shape[0]
+    work = np.zeros(nrows + 1, dtype=np.int64)
+    for k in range(nrows):
+        cnt = 0
+        for j in range(active.shape[1]):
+            if active[rows[k], j]:
+                cnt += 1
+        work[k + 1] = work[k] + cnt + 1
+    bounds = np.zeros(nthreads + 1, dtype=np.int64)
+    k = 0
+    for t in range(1, nthreads):
+        target = work[nrows] * t // nthreads
+        while k < nrows and work[k] < target:
+            k += 1
+        bounds[t] = k
+    bounds[nthreads] = nrows
+    return bounds
 
 
 @jit
@@ -294,7 +321,7 @@ def frame_stats_int(frame, box, active, nthreads, q, r, m2, isd):
     ny, nx = active.shape
     width = nx * box
     rows = _active_rows(active)
-    nrows = rows.shape[0]
+    bounds = _split(rows, active, nthreads)
     for t in numba.prange(nthreads):
         c1 = np.zeros(width, dtype=np.int64)
         c2 = np.zeros(width, dtype=np.int64)
@@ -302,7 +329,7 @@ def frame_stats_int(frame, box, active, nthreads, q, r, m2, isd):
         b2 = np.zeros(nx, dtype=np.int64)
         starts = np.empty(nx, dtype=np.int64)
         stops = np.empty(nx, dtype=np.int64)
-        for k in range(t, nrows, nthreads):
+        for k in range(bounds[t], bounds[t + 1]):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
             y = i * box
@@ -354,13 +381,13 @@ def pair_int(a, b, box, active, nthreads, qa, ra, isa, qb, rb, isb, g):
     ny, nx = active.shape
     width = nx * box
     rows = _active_rows(active)
-    nrows = rows.shape[0]
+    bounds = _split(rows, active, nthreads)
     for t in numba.prange(nthreads):
         s = np.zeros(width, dtype=np.int64)
         bs = np.zeros(nx, dtype=np.int64)
         starts = np.empty(nx, dtype=np.int64)
         stops = np.empty(nx, dtype=np.int64)
-        for k in range(t, nrows, nthreads):
+        for k in range(bounds[t], bounds[t + 1]):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
             y = i * box
@@ -408,7 +435,7 @@ def pair_int_fused(a, b, box, active, nthreads, qa, ra, isa, qb, rb, m2b, isb, g
     ny, nx = active.shape
     width = nx * box
     rows = _active_rows(active)
-    nrows = rows.shape[0]
+    bounds = _split(rows, active, nthreads)
     for t in numba.prange(nthreads):
         s = np.zeros(width, dtype=np.int64)
         t1 = np.zeros(width, dtype=np.int64)
@@ -418,7 +445,7 @@ def pair_int_fused(a, b, box, active, nthreads, qa, ra, isa, qb, rb, m2b, isb, g
         b2 = np.zeros(nx, dtype=np.int64)
         starts = np.empty(nx, dtype=np.int64)
         stops = np.empty(nx, dtype=np.int64)
-        for k in range(t, nrows, nthreads):
+        for k in range(bounds[t], bounds[t + 1]):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
             y = i * box
@@ -462,7 +489,7 @@ def frame_stats_float(frame, box, active, nthreads, mean, resid, m2, isd):
     ny, nx = active.shape
     width = nx * box
     rows = _active_rows(active)
-    nrows = rows.shape[0]
+    bounds = _split(rows, active, nthreads)
     for t in numba.prange(nthreads):
         s1 = np.zeros(width, dtype=np.float64)
         s2 = np.zeros(width, dtype=np.float64)
@@ -471,7 +498,7 @@ def frame_stats_float(frame, box, active, nthreads, mean, resid, m2, isd):
         m = np.zeros(width, dtype=np.float64)
         starts = np.empty(nx, dtype=np.int64)
         stops = np.empty(nx, dtype=np.int64)
-        for k in range(t, nrows, nthreads):
+        for k in range(bounds[t], bounds[t + 1]):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
             _zero(s1, starts, stops, nruns)
@@ -536,14 +563,14 @@ def pair_float(a, b, box, active, nthreads, mean_a, resid_a, isa, mean_b, resid_
     ny, nx = active.shape
     width = nx * box
     rows = _active_rows(active)
-    nrows = rows.shape[0]
+    bounds = _split(rows, active, nthreads)
     for t in numba.prange(nthreads):
         s = np.zeros(width, dtype=np.float64)
         ma = np.zeros(width, dtype=np.float64)
         mb = np.zeros(width, dtype=np.float64)
         starts = np.empty(nx, dtype=np.int64)
         stops = np.empty(nx, dtype=np.int64)
-        for k in range(t, nrows, nthreads):
+        for k in range(bounds[t], bounds[t + 1]):
             i = rows[k]
             nruns = _runs(active[i], box, starts, stops)
             _zero(s, starts, stops, nruns)
@@ -571,19 +598,27 @@ def pair_float(a, b, box, active, nthreads, mean_a, resid_a, isa, mean_b, resid_
 
 
 @jit
-def _row_sum2(ra, rb):
-    s = np.uint32(0)
-    for c in range(ra.shape[0]):
-        s += np.uint32(ra[c]) + np.uint32(rb[c])
-    return s
+def _add_rows(a, b, y, acc):
+    u0 = np.uint64(y)
+    for k in range(np.uint64(acc.shape[0])):
+        acc[k] += np.uint32(a[u0, k]) + np.uint32(b[u0, k])
 
 
 @jit(parallel=True)
-def sum_two_frames(a, b, out):
-    """Memory roofline: one parallel pass that only sums both frames, row by row.
+def sum_two_frames(a, b, nthreads, out):
+    """Memory roofline: one parallel pass that only sums both frames.
 
-    ``out`` is a (H,) uint32 array receiving each row's (wrapping) sum. Used by
-    the benchmark as the lower bound on any kernel that must read both frames.
+    Each thread streams a contiguous block of rows, adding both frames into
+    per-column (wrapping uint32) sums, the cheapest loop that reads every
+    pixel of both frames; ``out[t]`` receives thread t's total. Used by the
+    benchmark as the lower bound on any kernel that must read both frames.
     """
-    for y in numba.prange(a.shape[0]):
-        out[y] = _row_sum2(a[y], b[y])
+    H, W = a.shape
+    for t in numba.prange(nthreads):
+        acc = np.zeros(W, dtype=np.uint32)
+        for y in range(t * H // nthreads, (t + 1) * H // nthreads):
+            _add_rows(a, b, y, acc)
+        total = np.uint64(0)
+        for c in range(W):
+            total += acc[c]
+        out[t] = total

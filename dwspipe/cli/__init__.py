@@ -22,6 +22,11 @@ from ..errors import DwspipeWarning, InputError
 #: command modules, in the order ``--help`` lists them
 COMMANDS = (
     "process",
+    "synth",
+    "density",
+    "curves",
+    "show-map",
+    "simulate",
 )
 
 
@@ -49,14 +54,14 @@ def _format_warning(message, category, filename, lineno, line=None):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    if getattr(args, "_run", None) is None:
-        parser.print_help(sys.stderr)
-        return 2
     old = warnings.formatwarning
     warnings.formatwarning = _format_warning
     try:
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if getattr(args, "_run", None) is None:
+            parser.print_help(sys.stderr)
+            return 2
         with warnings.catch_warnings():
             warnings.simplefilter("always", DwspipeWarning)
             return int(args._run(args) or 0)
@@ -66,6 +71,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("dwspipe: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # output piped into e.g. `head`, which closed early
+        import os
+
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return 141
     finally:
         warnings.formatwarning = old
 

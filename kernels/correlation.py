@@ -18,8 +18,8 @@ Integer frames (uint8, uint16) use raw sums ``S1 = sum I``, ``S2 = sum I^2``
 and ``S12 = sum I*J``, accumulated exactly in int64 (every partial sum is at
 most ``box^2 * 65535^2``, below 2^63 for any box under 46341 px; the wrapper
 checks). int64 was also measured faster than float64 accumulators here:
-the uint16 -> int64 widening and ``vpmuludq`` products avoid int-to-float
-conversions. The centred moments are then finished in exact integer
+LLVM widens uint16 to int64 and multiplies with 52-bit integer multiply-adds,
+avoiding int-to-float conversions. The centred moments are then finished in exact integer
 arithmetic around the nearest-integer mean ``q = round(S1 / n)``,
 ``r = S1 - n q`` (|r| <= n/2)::
 

@@ -307,7 +307,8 @@ def test_thread_count_does_not_change_results(rng):
 
 
 def test_kernels_release_the_gil():
-    for k in (kernels.frame_stats_int, kernels.pair_int, kernels.frame_stats_float, kernels.pair_float):
+    for k in (kernels.frame_stats_int, kernels.pair_int, kernels.pair_int_fused, kernels.frame_stats_float,
+              kernels.pair_float, kernels.sum_two_frames):
         assert k.targetoptions["nogil"] and k.targetoptions["parallel"]
 
 

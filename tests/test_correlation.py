@@ -436,3 +436,11 @@ def test_property_matches_naive(case):
     g = correlation_map(a, b, box=box, mask=mask)
     assert_matches(g, naive.correlation_map(a, b, box, mask))
     assert np.all(np.isnan(g) | (np.abs(g) <= 1.0 + TOL))
+
+
+def test_roofline_pass_sums_both_frames(rng):
+    a, b = pair_of(rng, (37, 53), np.uint16)
+    for nthreads in (1, 2, 5):
+        out = np.zeros(nthreads, dtype=np.uint64)
+        kernels.sum_two_frames(a, b, nthreads, out)
+        assert int(out.sum()) == int(a.sum(dtype=np.int64) + b.sum(dtype=np.int64))

@@ -215,7 +215,7 @@ def main(argv=None) -> int:
     two = linked_sequence(cache / "seq_2", sources, 2)
     res: dict = {"frames": n, "shape": list(SHAPE), "cpus": os.cpu_count()}
 
-    import dwspipe.pipeline  # noqa: F401  (sets OMP_WAIT_POLICY=PASSIVE unless set)
+    import dwspipe.kernels  # noqa: F401  (sets OMP_WAIT_POLICY=PASSIVE unless set)
     import numba
 
     res.update(omp_wait_policy=os.environ.get("OMP_WAIT_POLICY"), numba_threads=numba.get_num_threads())

@@ -24,7 +24,6 @@ concatenates their tables in frame order. :func:`process` runs them in memory
 
 from __future__ import annotations
 
-import os
 import queue
 import sys
 import threading
@@ -42,15 +41,6 @@ from .geometry import box_table, grid_shape, scene_analysed_boxes
 from .scene import Scene, find_scene, load_scene
 from .schema import PAIRS, SPOTS, conform, empty
 from .spots import hot_fraction, spot_columns
-
-# OpenMP threads that spin while waiting (GNU libgomp's default) steal the
-# cores the reader thread and any other process need: on the shared 2-core
-# machine, parallel kernels ran 3x slower than with one thread, and reads in
-# the same process slowed down too. Waiting passively fixes both (measured in
-# README, section scale). libgomp reads this when it is loaded, i.e. at the
-# first parallel kernel call, so setting it here is early enough; a value set
-# by the user wins.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 __all__ = [
     "Plan",

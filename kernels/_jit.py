@@ -14,7 +14,18 @@ evaluated in program order and results do not depend on vector width.
 
 from __future__ import annotations
 
-import numba
+import os
+
+# OpenMP threads that spin while waiting (GNU libgomp's default) steal the
+# cores that a frame-reader thread and any other process need: on a shared
+# 2-core machine every 2-thread kernel call cost ~8 ms whatever its size, and
+# 1.6 ms with passive waiting (README, sections correlation and scale).
+# libgomp reads this when it is loaded, at the first parallel kernel call, so
+# setting it here (every kernel module imports this one) is early enough; a
+# value set by the user wins.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+import numba  # noqa: E402
 
 #: fastmath flags used by every kernel (no ``nnan``/``ninf``/``reassoc``).
 FASTMATH = frozenset({"nsz", "arcp", "contract", "afn"})

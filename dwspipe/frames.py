@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import glob as _glob
 import re
+import sys
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "read_mask", "SUPPORTED_DTYPES"]
+__all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "read_mask", "prefault", "SUPPORTED_DTYPES"]
 
 FRAME_SUFFIXES = (".tif", ".tiff", ".png")
 SUPPORTED_DTYPES = (np.dtype(np.uint8), np.dtype(np.uint16), np.dtype(np.float32), np.dtype(np.float64))
@@ -45,7 +46,39 @@ def natural_key(path: str | Path) -> list:
     return [(0, int(p), "") if p.isdigit() else (1, 0, p.lower()) for p in parts]
 
 
-def _read_file(path: Path) -> np.ndarray:
+def _memmap_page(path: Path, tif, page) -> np.ndarray | None:
+    """A read-only, zero-copy view of an uncompressed, contiguous, native-order page; None if not possible."""
+    if not page.is_memmappable or tif.byteorder != ("<" if sys.byteorder == "little" else ">"):
+        return None
+    offset = int(page.dataoffsets[0])
+    shape = tuple(int(n) for n in page.shape)
+    dtype = np.dtype(page.dtype)
+    if offset + int(np.prod(shape)) * dtype.itemsize > path.stat().st_size:
+        return None  # truncated: let the decoder report it
+    return np.asarray(np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape))
+
+
+def prefault(img: np.ndarray) -> np.ndarray:
+    """Touch every memory page of a file-backed (memory-mapped) frame; return it.
+
+    Reading one element per 4 KiB page makes the kernel map the frame's pages
+    now (in a reader thread) rather than during a kernel's pass. Arrays that
+    own their memory are returned untouched.
+    """
+    base = img
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    if isinstance(base, np.ndarray) or img.size == 0:
+        return img  # in-memory array: nothing to fault
+    if not img.flags.c_contiguous:
+        return img
+    from .kernels.pages import touch_pages
+
+    touch_pages(img.reshape(-1).view(np.uint8), 4096)  # outside the GIL; the sum is discarded
+    return img
+
+
+def _read_file(path: Path, *, memmap: bool = False) -> np.ndarray:
     if path.suffix.lower() == ".png":
         import cv2
 
@@ -58,7 +91,9 @@ def _read_file(path: Path) -> np.ndarray:
     with tifffile.TiffFile(path) as tif:
         if len(tif.pages) != 1:
             raise OSError(f"expected a single-page TIFF, found {len(tif.pages)} pages")
-        return tif.pages[0].asarray()
+        page = tif.pages[0]
+        img = _memmap_page(path, tif, page) if memmap else None
+        return page.asarray() if img is None else img
 
 
 class FrameSequence:
@@ -71,6 +106,13 @@ class FrameSequence:
         or one multi-page TIFF stack.
     exclude : iterable of paths, optional
         Files to leave out of a folder or glob (e.g. the scene's mask image).
+    memmap : bool
+        Return uncompressed, contiguous TIFF frames as read-only views of the
+        memory-mapped file (default) instead of copies: the kernels then read
+        the page cache directly, which saves one copy of every frame (the
+        frame read is most of the cost of ``process``). Compressed TIFF and
+        PNG frames are always decoded into new arrays. Do not modify or
+        truncate a frame's file while its array is in use.
 
     Raises
     ------
@@ -84,8 +126,9 @@ class FrameSequence:
     (48, (512, 512), dtype('uint16'))
     """
 
-    def __init__(self, source: str | Path, *, exclude: Iterable[str | Path] = ()):
+    def __init__(self, source: str | Path, *, exclude: Iterable[str | Path] = (), memmap: bool = True):
         self.source = str(source)
+        self.memmap = bool(memmap)
         excluded = {Path(p).resolve() for p in exclude if p is not None}
         p = Path(source)
         self._stack: Path | None = None
@@ -168,9 +211,12 @@ class FrameSequence:
                     import tifffile
 
                     self._tif = tifffile.TiffFile(self._stack)
-                img = self._tif.pages[k].asarray()
+                page = self._tif.pages[k]
+                img = _memmap_page(self._stack, self._tif, page) if self.memmap else None
+                if img is None:
+                    img = page.asarray()
             else:
-                img = _read_file(self.files[k])
+                img = _read_file(self.files[k], memmap=self.memmap)
         except Exception as exc:  # noqa: BLE001 - truncated/corrupt files raise many types
             raise BadFrameError(f"frame {name}: unreadable or truncated ({exc})", k) from None
         img = np.asarray(img)

@@ -36,7 +36,7 @@ import numpy as np
 import pandas as pd
 
 from .errors import DwspipeWarning, InputError
-from .frames import BadFrameError, FrameSequence, read_frame_times
+from .frames import BadFrameError, FrameSequence, prefault, read_frame_times
 from .geometry import box_table, grid_shape, scene_analysed_boxes
 from .scene import Scene, find_scene, load_scene
 from .schema import PAIRS, SPOTS, conform, empty
@@ -218,7 +218,9 @@ class _Prefetch:
     wait in the queue, so memory stays bounded whatever the sequence length.
     Decoding (tifffile/OpenCV) releases the GIL during I/O and copies, and the
     Numba kernels release it while they compute, so reading the next frames
-    overlaps with processing the current pair.
+    overlaps with processing the current pair. Memory-mapped frames are
+    pre-faulted here (:func:`dwspipe.frames.prefault`), so that the kernels do
+    not stall on page faults.
     """
 
     def __init__(self, seq: FrameSequence, indices: range, depth: int):
@@ -234,7 +236,7 @@ class _Prefetch:
             if self._stop.is_set():
                 return
             try:
-                item = (k, self._seq.read(k), None)
+                item = (k, prefault(self._seq.read(k)), None)
             except BaseException as exc:  # noqa: BLE001 - handed to the consumer
                 item = (k, None, exc)
             while not self._stop.is_set():

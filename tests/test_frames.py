@@ -87,3 +87,52 @@ def test_frame_times(tmp_path):
     p.write_text("t_s\n0\n5\n5\n")
     with pytest.raises(InputError, match="strictly increasing"):
         read_frame_times(p, 3)
+
+
+@pytest.mark.parametrize("stack", [False, True])
+def test_memmap_frames_equal_decoded_ones(tmp_path, rng, stack):
+    frames = [(rng.random((40, 56)) * 60000).astype(np.uint16) for _ in range(4)]
+    if stack:
+        tifffile.imwrite(tmp_path / "s.tif", np.stack(frames), photometric="minisblack")
+        src = tmp_path / "s.tif"
+    else:
+        write_frames(tmp_path, frames)
+        src = tmp_path
+    mm, cp = FrameSequence(src), FrameSequence(src, memmap=False)
+    for k in range(4):
+        a, b = mm.read(k), cp.read(k)
+        assert type(a) is np.ndarray and type(b) is np.ndarray  # plain arrays, never subclasses
+        np.testing.assert_array_equal(a, frames[k])
+        np.testing.assert_array_equal(b, frames[k])
+        assert not a.flags.writeable and b.flags.writeable  # a is a view of the mapped file
+
+
+def test_memmap_falls_back_for_compressed_and_big_endian(tmp_path, rng):
+    f = (rng.random((16, 16)) * 60000).astype(np.uint16)
+    tifffile.imwrite(tmp_path / "z0.tif", f, compression="zlib")
+    tifffile.imwrite(tmp_path / "z1.tif", f, byteorder=">")
+    seq = FrameSequence(tmp_path)
+    for k in range(2):
+        img = seq.read(k)
+        np.testing.assert_array_equal(img, f)
+        assert img.flags.writeable
+
+
+def test_prefault_returns_the_same_array(tmp_path, rng):
+    from dwspipe.frames import prefault
+
+    f = (rng.random((64, 4096)) * 60000).astype(np.uint16)
+    write_frames(tmp_path, [f])
+    img = FrameSequence(tmp_path).read(0)
+    assert prefault(img) is img
+    np.testing.assert_array_equal(img, f)
+    own = np.ones((3, 3))
+    assert prefault(own) is own
+
+
+@pytest.mark.parametrize("n, step", [(1, 4096), (4095, 4096), (4097, 4096), (10000, 7)])
+def test_touch_pages_kernel_against_numpy(rng, n, step):
+    from dwspipe.kernels.pages import touch_pages
+
+    flat = rng.integers(0, 256, n).astype(np.uint8)
+    assert touch_pages(flat, step) == int(flat[::step].astype(np.int64).sum())

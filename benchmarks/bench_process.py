@@ -223,20 +223,24 @@ def main(argv=None) -> int:
           f"load average {os.getloadavg()[0]:.1f}")
     time_process(two)  # warm-up: imports, Numba compilation / cache load
     time_read(sources)  # page cache
-    reads, procs, procs0 = [], [], []
-    for _ in range(args.repeat):  # interleaved, so all three see the same machine load
+    from dwspipe.frames import FrameSequence
+
+    reads, procs, procs4, procs_copy = [], [], [], []
+    for _ in range(args.repeat):  # interleaved, so all variants see the same machine load
         reads.append(time_read(sources))
-        procs.append(time_process(seq))
-        procs0.append(time_process(seq, prefetch=0))
+        procs.append(time_process(seq))  # defaults: memory-mapped frames, no reader thread
+        procs4.append(time_process(seq, prefetch=4))  # memory-mapped, pre-faulted by a reader thread
+        procs_copy.append(time_process(FrameSequence(seq, memmap=False)))  # decoded copies + reader thread
     read_s, proc_s = statistics.median(reads), statistics.median(procs)
     res.update(read_s=read_s, process_s=proc_s, ratio=proc_s / read_s,
                read_ms_per_frame=1e3 * read_s / n, process_ms_per_pair=1e3 * proc_s / (n - 1))
     print(f"read only (tifffile, page cache): {read_s:8.3f} s  {res['read_ms_per_frame']:6.2f} ms/frame")
     print(f"dwspipe.process (in-process):     {proc_s:8.3f} s  {res['process_ms_per_pair']:6.2f} ms/pair")
     print(f"ratio process / read:             {res['ratio']:8.2f}   (target <= 1.5)")
-    noprefetch = statistics.median(procs0)
-    res["process_no_prefetch_s"] = noprefetch
-    print(f"  without the prefetch thread:    {noprefetch:8.3f} s  ratio {noprefetch / read_s:.2f}")
+    for key, label, times in (("process_prefetch4_s", "with a reader thread (prefetch=4):", procs4),
+                              ("process_copy_s", "frames copied, not mapped:", procs_copy)):
+        res[key] = statistics.median(times)
+        print(f"  {label:32s}{res[key]:8.3f} s  ratio {res[key] / read_s:.2f}")
 
     with tempfile.TemporaryDirectory() as tmp:
         starts = [cli_run(two, Path(tmp) / "two.parquet")[1] for _ in range(args.repeat)]

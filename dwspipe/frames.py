@@ -58,6 +58,13 @@ def _memmap_page(path: Path, tif, page) -> np.ndarray | None:
     return np.asarray(np.memmap(path, dtype=dtype, mode="r", offset=offset, shape=shape))
 
 
+def _is_mapped(img: np.ndarray) -> bool:
+    base = img
+    while isinstance(base, np.ndarray) and base.base is not None:
+        base = base.base
+    return not isinstance(base, np.ndarray) and base is not None
+
+
 def prefault(img: np.ndarray) -> np.ndarray:
     """Touch every memory page of a file-backed (memory-mapped) frame; return it.
 
@@ -65,10 +72,7 @@ def prefault(img: np.ndarray) -> np.ndarray:
     now (in a reader thread) rather than during a kernel's pass. Arrays that
     own their memory are returned untouched.
     """
-    base = img
-    while isinstance(base, np.ndarray) and base.base is not None:
-        base = base.base
-    if isinstance(base, np.ndarray) or img.size == 0:
+    if img.size == 0 or not _is_mapped(img):
         return img  # in-memory array: nothing to fault
     if not img.flags.c_contiguous:
         return img
@@ -162,6 +166,8 @@ class FrameSequence:
         first = self.read(0, check=False)
         self.shape: tuple[int, int] = tuple(first.shape)
         self.dtype: np.dtype = first.dtype
+        #: True when frames are read as zero-copy views of memory-mapped files
+        self.mapped: bool = _is_mapped(first)
 
     @staticmethod
     def _n_pages(path: Path) -> int:

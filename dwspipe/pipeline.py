@@ -8,9 +8,11 @@ two pairs it belongs to; each pair (k-1, k) costs one cross-sum
 (mask ∩ image ∩ annulus r_inner..r_outer when the scene gives one) are
 computed.
 
-Frames are decoded ahead by a reader thread into a bounded queue
-(``prefetch`` frames), so reading overlaps with the kernels (which release the
-GIL); spot rows are gathered as arrays and become one table per chunk.
+Uncompressed TIFF frames are memory-mapped (zero copy: the kernels read the
+page cache directly). Decoded frames (compressed TIFF, PNG) are read ahead by a
+reader thread into a bounded queue (``prefetch`` frames), so decoding overlaps
+with the kernels (which release the GIL). Spot rows are gathered as arrays and
+become one table per chunk.
 
 The work is expressed as :func:`process_chunk` over a frame range, which is
 what every run calls: a chunk of frames ``[start, stop)`` yields the pairs
@@ -40,7 +42,7 @@ from .frames import BadFrameError, FrameSequence, prefault, read_frame_times
 from .geometry import box_table, grid_shape, scene_analysed_boxes
 from .scene import Scene, find_scene, load_scene
 from .schema import PAIRS, SPOTS, conform, empty
-from .spots import hot_fraction, spot_columns
+from .spots import spot_columns
 
 __all__ = [
     "Plan",
@@ -57,6 +59,7 @@ __all__ = [
 ]
 
 #: frames decoded ahead of the computation by the reader thread
+#: frames read ahead by the reader thread when frames are decoded (not memory-mapped)
 DEFAULT_PREFETCH = 4
 #: pairs per checkpointed chunk (``--chunk-pairs``)
 DEFAULT_CHUNK_PAIRS = 256
@@ -107,7 +110,7 @@ def resolve_scene(frames, scene: Scene | str | Path | None, overrides: dict) -> 
     """Scene object, path, or ``scene.toml`` next to the frames, plus overrides."""
     found = True
     if scene is None:
-        path = find_scene(frames)
+        path = find_scene(frames.source if isinstance(frames, FrameSequence) else frames)
         scene = load_scene(path) if path is not None else Scene().validated()
         found = path is not None
     elif isinstance(scene, (str, Path)):
@@ -145,15 +148,16 @@ def prepare(frames, scene: Scene | str | Path | None = None, **overrides) -> tup
     return seq, plan
 
 
-def _pair_row(plan: Plan, k: int, gI: np.ndarray, n_spots: int, excluded: bool, frac: float, n_valid: int) -> dict:
-    valid = np.isfinite(gI)
+def _pair_row(plan: Plan, k: int, gI: np.ndarray, valid: np.ndarray, median: float, n_spots: int,
+              excluded: bool, frac: float) -> dict:
+    n_valid = int(np.count_nonzero(valid))
     undefined = np.flatnonzero(plan.active & ~valid).astype(np.int64)
     return {
         "frame": k,
         "t_s": float(plan.times_s[k]),
         "dt_s": float(plan.times_s[k] - plan.times_s[k - 1]),
         "n_valid_boxes": n_valid,
-        "gI_median": float(np.median(gI[valid])) if n_valid else float("nan"),
+        "gI_median": median,
         "hot_fraction": frac,
         "n_spots": n_spots,
         "excluded": excluded,
@@ -181,26 +185,30 @@ def _missing_row(plan: Plan, k: int) -> dict:
 def _detect(plan: Plan, k: int, gI: np.ndarray):
     """``(labels, spot columns or None, pair_row)`` of pair ``k``; see :func:`analyse_pair`."""
     a = plan.scene.analysis
-    n_valid, frac = hot_fraction(gI, threshold=a.threshold)
-    labels, cols = spot_columns(
-        gI,
-        box_px=a.box_px,
-        threshold=a.threshold,
-        min_boxes=a.min_boxes,
-        connectivity=a.connectivity,
-        frame=k,
-        t_s=float(plan.times_s[k]),
-        center_px=plan.center_px,
-        pixel_size_um=plan.scene.camera.pixel_size_um,
-    )
+    valid = np.isfinite(gI)
+    values = gI[valid]
+    n_valid = values.size
+    frac = float(np.count_nonzero(values < a.threshold)) / n_valid if n_valid else float("nan")
+    median = float(np.median(values)) if n_valid else float("nan")
     excluded = bool(n_valid > 0 and frac > a.exclude_fraction)
+    if excluded:  # a global decorrelation: no spots
+        labels, cols = np.zeros(gI.shape, dtype=np.int32), None
+    else:
+        labels, cols = spot_columns(
+            gI,
+            box_px=a.box_px,
+            threshold=a.threshold,
+            min_boxes=a.min_boxes,
+            connectivity=a.connectivity,
+            frame=k,
+            t_s=float(plan.times_s[k]),
+            center_px=plan.center_px,
+            pixel_size_um=plan.scene.camera.pixel_size_um,
+        )
     n_spots = 0 if cols is None else len(cols["frame"])
-    if excluded:
-        cols, n_spots = None, 0
-        labels = np.zeros_like(labels)
-    elif n_spots == 0:
+    if n_spots == 0:
         cols = None
-    return labels, cols, _pair_row(plan, k, gI, n_spots, excluded, frac, n_valid)
+    return labels, cols, _pair_row(plan, k, gI, valid, median, n_spots, excluded, frac)
 
 
 def analyse_pair(plan: Plan, k: int, gI: np.ndarray):
@@ -260,8 +268,10 @@ class _Prefetch:
         self._thread.join()
 
 
-def _frames(seq: FrameSequence, indices: range, prefetch: int):
-    """Yield ``(k, frame, exc)`` for ``indices``, read ahead by ``prefetch`` frames (0: inline)."""
+def _frames(seq: FrameSequence, indices: range, prefetch: int | None):
+    """Yield ``(k, frame, exc)`` for ``indices``, read ahead by ``prefetch`` frames (0: inline; None: auto)."""
+    if prefetch is None:
+        prefetch = 0 if seq.mapped else DEFAULT_PREFETCH
     if prefetch <= 0:
         for k in indices:
             try:
@@ -284,7 +294,7 @@ def process_chunk(
     *,
     on_pair: Callable[[int, np.ndarray], None] | None = None,
     skip_bad_frames: bool = False,
-    prefetch: int = DEFAULT_PREFETCH,
+    prefetch: int | None = None,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Process frames ``[start, stop)``: the pairs ``start+1 .. stop-1``.
 
@@ -305,8 +315,12 @@ def process_chunk(
         :class:`~dwspipe.frames.BadFrameError` naming the file. If True the
         two pairs touching it get rows with ``missing=True`` (NaN statistics,
         no spots) and a :class:`~dwspipe.errors.DwspipeWarning` names it.
-    prefetch : int
-        Frames decoded ahead in a reader thread (0: read inline).
+    prefetch : int or None
+        Frames decoded ahead in a reader thread (0: read inline). None (auto):
+        0 when the frames are memory-mapped (uncompressed TIFF: the kernels
+        read the page cache directly, so a reader thread has no copy left to
+        overlap and only takes a core from the kernels), else
+        ``DEFAULT_PREFETCH``.
 
     Returns
     -------
@@ -423,7 +437,7 @@ def process(
     skip_bad_frames: bool = False,
     client=None,
     chunk_pairs: int | None = None,
-    prefetch: int = DEFAULT_PREFETCH,
+    prefetch: int | None = None,
     **overrides,
 ) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Detect hot spots in every pair of successive frames.
@@ -449,8 +463,12 @@ def process(
         Pairs per chunk (default: one chunk; with ``client``, enough chunks to
         keep every worker busy, at most ``DEFAULT_CHUNK_PAIRS`` pairs each).
         The result does not depend on it.
-    prefetch : int
-        Frames decoded ahead in a reader thread (0: read inline).
+    prefetch : int or None
+        Frames decoded ahead in a reader thread (0: read inline). None (auto):
+        0 when the frames are memory-mapped (uncompressed TIFF: the kernels
+        read the page cache directly, so a reader thread has no copy left to
+        overlap and only takes a core from the kernels), else
+        ``DEFAULT_PREFETCH``.
     **overrides
         Scene keys by bare name (``threshold=0.4``, ``box_px=8``, ``center_px=(x, y)``).
 
@@ -509,7 +527,7 @@ def _execute(
     *,
     progress: bool = False,
     skip_bad_frames: bool = False,
-    prefetch: int = DEFAULT_PREFETCH,
+    prefetch: int | None = None,
     client=None,
     map_path: Callable[[int], Path] | None = None,
 ) -> None:
@@ -575,7 +593,7 @@ def process_to_files(
     chunk_pairs: int | None = None,
     maps: str | Path | None = None,
     progress: bool = False,
-    prefetch: int = DEFAULT_PREFETCH,
+    prefetch: int | None = None,
     log: Callable[[str], None] | None = None,
     provenance: dict | None = None,
     **overrides,

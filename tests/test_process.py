@@ -203,3 +203,12 @@ def test_cli_subprocess_no_traceback(tmp_path):
     r = subprocess.run([sys.executable, "-m", "dwspipe", "--version"], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == f"dwspipe {dwspipe.__version__}"
 
+
+
+def test_process_accepts_a_frame_sequence(seqdir):
+    from dwspipe.frames import FrameSequence
+
+    ref, _ = dwspipe.process(seqdir)
+    spots, pairs = dwspipe.process(FrameSequence(seqdir, memmap=False))  # scene.toml found via its source
+    pd.testing.assert_frame_equal(spots, ref)
+    assert spots.r_mm.notna().all()

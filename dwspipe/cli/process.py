@@ -26,8 +26,9 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     )
     g.add_argument("--chunk-pairs", type=int, help="pairs per checkpointed chunk (default 256; on a cluster, fewer)")
     g.add_argument(
-        "--prefetch", type=int, default=4, metavar="N",
-        help="frames decoded ahead by a reader thread (default 4; 0 reads inline)",
+        "--prefetch", type=int, default=None, metavar="N",
+        help="frames decoded ahead by a reader thread (0 reads inline; default: 0 for memory-mapped "
+        "uncompressed TIFF, 4 otherwise)",
     )
     d = p.add_argument_group("distributed (needs: pip install \"dwspipe[distributed]\")")
     x = d.add_mutually_exclusive_group()
@@ -60,7 +61,7 @@ def check_run_arguments(args: argparse.Namespace) -> None:
 
     if args.chunk_pairs is not None and args.chunk_pairs < 1:
         raise InputError(f"--chunk-pairs: must be >= 1, got {args.chunk_pairs}")
-    if args.prefetch < 0:
+    if args.prefetch is not None and args.prefetch < 0:
         raise InputError(f"--prefetch: must be >= 0, got {args.prefetch}")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: must be >= 1, got {args.workers}")

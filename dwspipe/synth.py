@@ -1086,14 +1086,10 @@ def _replace_dir(tmp: Path, out_dir: Path) -> None:
         raise
     if old is not None:
         shutil.rmtree(old, ignore_errors=True)
+    from .io import current_umask
+
     with contextlib.suppress(OSError):
-        os.chmod(out_dir, 0o777 & ~_umask())  # mkdtemp made it 0o700
-
-
-def _umask() -> int:
-    m = os.umask(0)
-    os.umask(m)
-    return m
+        os.chmod(out_dir, 0o777 & ~current_umask())  # mkdtemp made it 0o700
 
 
 def _resolve_mask(mask, shape) -> np.ndarray | None:

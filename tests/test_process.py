@@ -78,6 +78,11 @@ def test_cli_writes_three_tables_with_provenance(seqdir, tmp_path, capsys):
     assert ((r >= 2) & (r <= 30)).all()
     assert np.isnan(maps[0][~np.isin(np.arange(80).reshape(8, 10), boxes.flat)]).all()
     assert not list(tmp_path.glob("out/.*tmp*"))
+    # ordinary permissions (mkstemp's 0o600 is not left on the outputs)
+    from dwspipe.io import current_umask
+
+    for p in paths.values():
+        assert p.stat().st_mode & 0o777 == 0o666 & ~current_umask()
 
 
 def test_empty_result_keeps_schema(tmp_path, rng):

@@ -10,6 +10,7 @@ crash never leaves a partial file at the destination.
 from __future__ import annotations
 
 import contextlib
+import functools
 import datetime as _dt
 import json
 import os
@@ -48,6 +49,7 @@ _DEPENDENCIES = (
 )
 
 
+@functools.lru_cache(maxsize=None)
 def _version(dist: str) -> str | None:
     try:
         return metadata.version(dist)

@@ -15,7 +15,7 @@ from scipy import ndimage
 from .geometry import px_to_mm
 from .schema import SPOTS, conform, empty
 
-__all__ = ["Detection", "detect_spots", "hot_fraction", "label_hot_boxes", "spot_columns"]
+__all__ = ["Detection", "detect_spots", "label_hot_boxes", "spot_columns"]
 
 _STRUCTURE = {
     4: ndimage.generate_binary_structure(2, 1),
@@ -37,15 +37,6 @@ def label_hot_boxes(gI: np.ndarray, *, threshold: float, connectivity: int = 8) 
         hot = gI < threshold  # NaN compares False
     labels, n = ndimage.label(hot, structure=_STRUCTURE[connectivity])
     return labels.astype(np.int32, copy=False), int(n)
-
-
-def hot_fraction(gI: np.ndarray, *, threshold: float) -> tuple[int, float]:
-    """``(n_valid, fraction of valid boxes with g_I < threshold)``; fraction NaN if none valid."""
-    valid = np.isfinite(gI)
-    n_valid = int(valid.sum())
-    if n_valid == 0:
-        return 0, float("nan")
-    return n_valid, float(np.count_nonzero(gI[valid] < threshold)) / n_valid
 
 
 class Detection(NamedTuple):

@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 from scipy import ndimage
 
 from dwspipe.schema import SPOTS
-from dwspipe.spots import detect_spots, hot_fraction, label_hot_boxes
+from dwspipe.spots import detect_spots, label_hot_boxes
 
 
 def naive_spots(gI, box, threshold, min_boxes, connectivity):
@@ -98,12 +98,6 @@ def test_empty_has_schema():
     df = detect_spots(np.ones((3, 3)), box_px=4, threshold=0.5).spots
     assert len(df) == 0
     assert {c: str(t) for c, t in df.dtypes.items()} == SPOTS
-
-
-def test_hot_fraction():
-    gI = np.array([[0.1, 0.9], [np.nan, 0.2]])
-    assert hot_fraction(gI, threshold=0.5) == (3, pytest.approx(2 / 3))
-    assert hot_fraction(np.full((2, 2), np.nan), threshold=0.5)[0] == 0
 
 
 def test_conform_keeps_row_order_of_a_reindexed_frame():

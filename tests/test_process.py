@@ -217,3 +217,19 @@ def test_process_accepts_a_frame_sequence(seqdir):
     spots, pairs = dwspipe.process(FrameSequence(seqdir, memmap=False))  # scene.toml found via its source
     pd.testing.assert_frame_equal(spots, ref)
     assert spots.r_mm.notna().all()
+
+
+@pytest.mark.parametrize("values", [[0.5], [0.2, 0.9], [1.0, 1.0, 0.5, 0.5], [3.0, -1.0, 2.0], [0.99] * 6])
+def test_median_inplace_equals_numpy(values):
+    from dwspipe.pipeline import _median_inplace
+
+    v = np.array(values, dtype=np.float64)
+    assert _median_inplace(v.copy()) == np.median(v)
+
+
+def test_median_inplace_random(rng):
+    from dwspipe.pipeline import _median_inplace
+
+    for n in (1, 2, 15, 16, 16384, 16383):
+        v = np.round(rng.random(n), 3)  # ties
+        assert _median_inplace(v.copy()) == np.median(v)

@@ -26,6 +26,7 @@ concatenates their tables in frame order. :func:`process` runs them in memory
 
 from __future__ import annotations
 
+import hashlib
 import queue
 import sys
 import threading
@@ -33,6 +34,7 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -50,6 +52,7 @@ __all__ = [
     "process",
     "process_chunk",
     "pair_map",
+    "PairMap",
     "boxes_table",
     "output_paths",
     "write_outputs",
@@ -80,7 +83,6 @@ class Plan:
     n_frames: int
     times_s: np.ndarray  # (n_frames,)
     active: np.ndarray  # bool (ny, nx): the analysed boxes
-    has_scene_file: bool
 
     @property
     def box_px(self) -> int:
@@ -101,28 +103,28 @@ class Plan:
             "frame_shape": list(self.frame_shape),
             "dtype": self.dtype,
             "n_frames": self.n_frames,
-            "times_s_sum": float(np.sum(self.times_s)),
-            "n_active": int(self.active.sum()),
+            # digests, not sums or counts: other frame times or another mask of the
+            # same area must not pass for the same run
+            "times_s_sha256": hashlib.sha256(np.ascontiguousarray(self.times_s, dtype="<f8").tobytes()).hexdigest(),
+            "active_sha256": hashlib.sha256(np.packbits(self.active).tobytes()).hexdigest(),
         }
 
 
-def resolve_scene(frames, scene: Scene | str | Path | None, overrides: dict) -> tuple[Scene, bool]:
+def resolve_scene(frames, scene: Scene | str | Path | None, overrides: dict) -> Scene:
     """Scene object, path, or ``scene.toml`` next to the frames, plus overrides."""
-    found = True
     if scene is None:
         path = find_scene(frames.source if isinstance(frames, FrameSequence) else frames)
         scene = load_scene(path) if path is not None else Scene().validated()
-        found = path is not None
     elif isinstance(scene, (str, Path)):
         scene = load_scene(scene)
     elif not isinstance(scene, Scene):
         raise InputError(f"scene: expected a Scene or a path to a scene TOML, got {type(scene).__name__}")
-    return scene.with_overrides(**overrides), found
+    return scene.with_overrides(**overrides)
 
 
 def prepare(frames, scene: Scene | str | Path | None = None, **overrides) -> tuple[FrameSequence, Plan]:
     """Open the frames, resolve the scene, and plan the run (no frame beyond the first is read)."""
-    scene, found = resolve_scene(frames, scene, overrides)
+    scene = resolve_scene(frames, scene, overrides)
     mask_path = scene.analysis.mask
     seq = frames if isinstance(frames, FrameSequence) else FrameSequence(frames, exclude=[mask_path] if mask_path else [])
     n = len(seq)
@@ -143,13 +145,12 @@ def prepare(frames, scene: Scene | str | Path | None = None, **overrides) -> tup
         n_frames=n,
         times_s=times,
         active=active,
-        has_scene_file=found,
     )
     return seq, plan
 
 
-def _pair_row(plan: Plan, k: int, gI: np.ndarray, valid: np.ndarray, median: float, n_spots: int,
-              excluded: bool, frac: float) -> dict:
+def _pair_row(plan: Plan, k: int, valid: np.ndarray, median: float, n_spots: int, excluded: bool,
+              frac: float) -> dict:
     n_valid = int(np.count_nonzero(valid))
     undefined = np.flatnonzero(plan.active & ~valid).astype(np.int64)
     return {
@@ -223,7 +224,7 @@ def _detect(plan: Plan, k: int, gI: np.ndarray):
     n_spots = 0 if cols is None else len(cols["frame"])
     if n_spots == 0:
         cols = None
-    return labels, cols, _pair_row(plan, k, gI, valid, median, n_spots, excluded, frac)
+    return labels, cols, _pair_row(plan, k, valid, median, n_spots, excluded, frac)
 
 
 def analyse_pair(plan: Plan, k: int, gI: np.ndarray):
@@ -757,16 +758,18 @@ def write_outputs(out: str | Path, spots: pd.DataFrame, pairs: pd.DataFrame, box
     return paths
 
 
-def pair_map(frames, k: int, scene: Scene | str | Path | None = None, **overrides):
-    """g_I map and detections of one pair ``(k-1, k)``.
+class PairMap(NamedTuple):
+    """The g_I map of one pair and what was detected in it (see :func:`pair_map`)."""
 
-    Returns
-    -------
-    gI : ndarray (ny, nx) float64
-    labels : ndarray (ny, nx) int32 of kept hot spots (0 = none)
-    spots : DataFrame (SPOTS schema)
-    analysed : ndarray (ny, nx) bool, the analysed boxes
-    """
+    gI: np.ndarray  # (ny, nx) float64, NaN where not analysed or undefined
+    labels: np.ndarray  # (ny, nx) int32 of kept hot spots (0 = none)
+    spots: pd.DataFrame  # SPOTS schema
+    analysed: np.ndarray  # (ny, nx) bool, the analysed boxes
+    box_px: int  # the box size the map was computed with
+
+
+def pair_map(frames, k: int, scene: Scene | str | Path | None = None, **overrides) -> PairMap:
+    """g_I map and detections of one pair ``(k-1, k)``, with the same scene rules as :func:`process`."""
     from .correlate import frame_box_stats, pair_correlation
 
     with warnings.catch_warnings():
@@ -781,4 +784,4 @@ def pair_map(frames, k: int, scene: Scene | str | Path | None = None, **override
         box=box, active=active,
     )
     labels, spots, _ = analyse_pair(plan, k, gI)
-    return gI, labels, spots, plan.active.copy()
+    return PairMap(gI, labels, spots, plan.active.copy(), box)

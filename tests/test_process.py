@@ -233,3 +233,29 @@ def test_median_inplace_random(rng):
     for n in (1, 2, 15, 16, 16384, 16383):
         v = np.round(rng.random(n), 3)  # ties
         assert _median_inplace(v.copy()) == np.median(v)
+
+
+def test_fingerprint_tells_runs_apart(tmp_path, rng):
+    import dataclasses
+
+    from dwspipe.pipeline import prepare
+
+    write_frames(tmp_path / "f", speckle_frames(rng, 4, (64, 64)))
+    _, plan = prepare(tmp_path / "f", center_px=(0, 0), pixel_size_um=50.0)
+    # other frame times with the same sum, another analysed region of the same area
+    times = plan.times_s.copy()
+    times[1], times[2] = times[1] - 1.0, times[2] + 1.0
+    one, other = np.zeros_like(plan.active), np.zeros_like(plan.active)
+    one[0, 0] = other[1, 1] = True
+    assert dataclasses.replace(plan, times_s=times).fingerprint() != plan.fingerprint()
+    assert (dataclasses.replace(plan, active=one).fingerprint()
+            != dataclasses.replace(plan, active=other).fingerprint())
+    assert dataclasses.replace(plan).fingerprint() == plan.fingerprint()
+
+
+def test_pair_map_returns_the_run_box(seqdir):
+    from dwspipe.pipeline import pair_map
+
+    pm = pair_map(seqdir, 2, box_px=8)
+    assert pm.box_px == 8 and pm.gI.shape == (16, 20) and len(pm.spots) == 1
+    assert pm.labels.max() == 1 and pm.analysed.dtype == bool

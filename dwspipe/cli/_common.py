@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import InputError
 
 
 def add_scene_arguments(p: argparse.ArgumentParser, *, analysis: bool = True) -> None:
@@ -56,24 +55,3 @@ def scene_overrides(args: argparse.Namespace) -> dict:
             continue
         out[key] = tuple(value) if key == "center_px" else value
     return out
-
-
-def resolve_scene(args: argparse.Namespace, *, near: str | Path | None = None):
-    """Scene from ``--scene`` (or ``scene.toml`` next to ``near``) plus flag overrides.
-
-    Returns ``(scene, found)`` where ``found`` tells whether a scene file was used.
-    """
-    from ..scene import Scene, find_scene, load_scene
-
-    path = getattr(args, "scene", None)
-    if path is None and near is not None:
-        path = find_scene(near)
-    scene = load_scene(path) if path is not None else Scene().validated()
-    return scene.with_overrides(**scene_overrides(args)), path is not None
-
-
-def require_file(path: str | Path, what: str) -> Path:
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{what} {path}: not found")
-    return path

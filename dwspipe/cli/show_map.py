@@ -26,13 +26,7 @@ def run(args: argparse.Namespace) -> int:
 
     check_plot_path(args.plot)
     overrides = scene_overrides(args)
-    gI, labels, spots, analysed = pair_map(args.frames, args.frame, args.scene, **overrides)
-    box = overrides.get("box_px")
-    if box is None:
-        from ..pipeline import resolve_scene
-
-        scene, _ = resolve_scene(args.frames, args.scene, overrides)
-        box = scene.analysis.box_px
+    gI, labels, spots, analysed, box = pair_map(args.frames, args.frame, args.scene, **overrides)
     ax = plot_gi_map(gI, labels=labels, analysed=analysed, box_px=box)
     ax.set_title(f"pair {args.frame - 1}–{args.frame}: {len(spots)} hot spots")
     save_figure(ax.figure, args.plot)

@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ._tiff import map_simple_tiff
 from .errors import InputError
 
 __all__ = ["FrameSequence", "BadFrameError", "natural_key", "read_frame_times", "read_mask", "prefault", "SUPPORTED_DTYPES"]
@@ -90,6 +91,10 @@ def _read_file(path: Path, *, memmap: bool = False) -> np.ndarray:
         if img is None:
             raise OSError("OpenCV could not decode it")
         return img
+    if memmap:
+        img = map_simple_tiff(path)  # the common camera layout, without a full TIFF parse
+        if img is not None:
+            return img
     import tifffile
 
     with tifffile.TiffFile(path) as tif:
@@ -157,7 +162,8 @@ class FrameSequence:
                 kind = "file"
             else:
                 raise InputError(f"frames {source}: no such file or folder")
-            files = [f for f in files if f.resolve() not in excluded]
+            if excluded:  # resolving every file is slow on long sequences: only when needed
+                files = [f for f in files if f.resolve() not in excluded]
             if not files:
                 raise InputError(f"frames {what}: no frames found (expected {', '.join(FRAME_SUFFIXES)} files)")
             self.files = sorted(files, key=natural_key)

@@ -1,7 +1,12 @@
 """Hot spots: connected regions of boxes with g_I below the threshold.
 
-Labelling uses :func:`scipy.ndimage.label` (4- or 8-connectivity). Per-spot
-statistics are computed with one ``bincount`` pass over the labelled boxes.
+Labelling (union-find, 4- or 8-connectivity) and the per-spot statistics are
+one Numba kernel, :func:`dwspipe.kernels.spots.label_measure`: regions are
+numbered in the raster order of their first box, as
+:func:`scipy.ndimage.label` numbers them, and the per-spot sums are
+accumulated in raster order, as ``np.bincount`` accumulates them, so the
+results are those of the scipy/bincount form bit for bit (its twin in
+``tests/naive.py``).
 """
 
 from __future__ import annotations
@@ -10,33 +15,75 @@ from typing import NamedTuple
 
 import numpy as np
 import pandas as pd
-from scipy import ndimage
 
+from .errors import InputError
 from .geometry import px_to_mm
+from .kernels import spots as _k
 from .schema import SPOTS, conform, empty
 
 __all__ = ["Detection", "detect_spots", "label_hot_boxes", "spot_columns"]
 
-_STRUCTURE = {
-    4: ndimage.generate_binary_structure(2, 1),
-    8: ndimage.generate_binary_structure(2, 2),
-}
+#: the ``values`` argument of the kernel when the valid values are not wanted
+_NO_VALUES = np.empty(0)
+
+
+class _Measured(NamedTuple):
+    """What the kernel returns, named (see :func:`dwspipe.kernels.spots.label_measure`)."""
+
+    labels: np.ndarray  # int32 (ny, nx), kept regions 1..m
+    n_regions: int  # regions before min_boxes
+    counts: np.ndarray  # int64 (m,)
+    sum_x: np.ndarray  # float64 (m,): sums of j + 0.5
+    sum_y: np.ndarray  # float64 (m,): sums of i + 0.5
+    sum_g: np.ndarray  # float64 (m,)
+    min_g: np.ndarray  # float64 (m,)
+    n_valid: int  # finite boxes
+    n_hot: int  # finite boxes below the threshold
+
+
+def _measure(gI: np.ndarray, threshold: float, connectivity: int, min_boxes: int,
+             values: np.ndarray | None = None) -> _Measured:
+    """Validate, allocate the label image and run the kernel.
+
+    ``values``, if given, is a float64 buffer of ``gI.size`` entries that
+    receives the finite values of ``gI`` in raster order (``gI[np.isfinite(gI)]``
+    in its first ``n_valid`` entries).
+    """
+    gI = np.ascontiguousarray(gI, dtype=np.float64)
+    if gI.ndim != 2:
+        raise InputError(f"gI: expected a 2-D map, got {gI.ndim} dimensions")
+    if connectivity not in (4, 8):
+        raise InputError(f"connectivity must be 4 or 8, got {connectivity!r}")
+    labels = np.empty(gI.shape, dtype=np.int32)
+    out = _k.label_measure(
+        gI, float(threshold), connectivity == 8, int(min_boxes), labels, _NO_VALUES if values is None else values
+    )
+    n, counts, sx, sy, gsum, gmin, n_valid, n_hot = out
+    return _Measured(labels, int(n), counts, sx, sy, gsum, gmin, int(n_valid), int(n_hot))
 
 
 def label_hot_boxes(gI: np.ndarray, *, threshold: float, connectivity: int = 8) -> tuple[np.ndarray, int]:
     """Label connected hot boxes (``g_I < threshold``; NaN is never hot).
 
+    Parameters
+    ----------
+    gI : ndarray, 2-D
+        The g_I map (compared in float64).
+    threshold : float
+        A box is hot where ``gI < threshold``.
+    connectivity : {4, 8}
+        Boxes touching by a side (4) or also by a corner (8) are connected.
+
     Returns
     -------
     labels : ndarray of int32, shape of ``gI``
-        0 for cold or unobserved boxes, 1..n for the regions.
+        0 for cold or unobserved boxes, 1..n for the regions, numbered in the
+        raster order of their first box (as :func:`scipy.ndimage.label`).
     n : int
         Number of regions.
     """
-    with np.errstate(invalid="ignore"):
-        hot = gI < threshold  # NaN compares False
-    labels, n = ndimage.label(hot, structure=_STRUCTURE[connectivity])
-    return labels.astype(np.int32, copy=False), int(n)
+    m = _measure(gI, threshold, connectivity, 1)
+    return m.labels, m.n_regions
 
 
 class Detection(NamedTuple):
@@ -65,25 +112,35 @@ def spot_columns(
     collect these and build one table per chunk, which saves the per-pair
     pandas overhead.
     """
-    labels, n = label_hot_boxes(gI, threshold=threshold, connectivity=connectivity)
-    if n == 0:
+    return _columns(
+        _measure(gI, threshold, connectivity, min_boxes),
+        box_px=box_px,
+        frame=frame,
+        t_s=t_s,
+        center_px=center_px,
+        pixel_size_um=pixel_size_um,
+    )
+
+
+def _columns(
+    meas: _Measured,
+    *,
+    box_px: int,
+    frame: int,
+    t_s: float,
+    center_px: tuple[float, float] | None,
+    pixel_size_um: float | None,
+) -> tuple[np.ndarray, dict[str, np.ndarray] | None]:
+    """``(labels, columns)`` of :func:`spot_columns` from the kernel's measurements."""
+    labels = meas.labels
+    if meas.n_regions == 0:
         return labels, None
-    ii, jj = np.nonzero(labels)
-    lab = labels[ii, jj]
-    g = gI[ii, jj]
-    counts = np.bincount(lab, minlength=n + 1)[1:]
-    xs = np.bincount(lab, weights=box_px * (jj + 0.5), minlength=n + 1)[1:] / np.maximum(counts, 1)
-    ys = np.bincount(lab, weights=box_px * (ii + 0.5), minlength=n + 1)[1:] / np.maximum(counts, 1)
-    gsum = np.bincount(lab, weights=g, minlength=n + 1)[1:]
-    gmin = np.full(n + 1, np.inf)
-    np.minimum.at(gmin, lab, g)
-    gmin = gmin[1:]
-    keep = counts >= min_boxes
-    # relabel kept regions 1..m, dropped ones to 0
-    new_id = np.zeros(n + 1, dtype=np.int32)
-    new_id[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
-    labels = new_id[labels]
-    counts, xs, ys, gsum, gmin = counts[keep], xs[keep], ys[keep], gsum[keep], gmin[keep]
+    counts = meas.counts
+    # exact: the sums of j + 0.5 are multiples of 0.5, so box_px * sum is what
+    # bincount gives with the weights box_px * (j + 0.5)
+    xs = box_px * meas.sum_x / np.maximum(counts, 1)
+    ys = box_px * meas.sum_y / np.maximum(counts, 1)
+    gsum, gmin = meas.sum_g, meas.min_g
     m = len(counts)
     area_px2 = counts * float(box_px) ** 2
     if center_px is not None and pixel_size_um is not None:

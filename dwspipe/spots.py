@@ -23,8 +23,10 @@ from .schema import SPOTS, conform, empty
 
 __all__ = ["Detection", "detect_spots", "label_hot_boxes", "spot_columns"]
 
-#: the ``values`` argument of the kernel when the valid values are not wanted
+#: the ``values`` and ``active`` arguments of the kernel when the valid values
+#: and the undefined boxes are not wanted
 _NO_VALUES = np.empty(0)
+_NO_ACTIVE = np.empty((0, 0), dtype=bool)
 
 
 class _Measured(NamedTuple):
@@ -39,27 +41,38 @@ class _Measured(NamedTuple):
     min_g: np.ndarray  # float64 (m,)
     n_valid: int  # finite boxes
     n_hot: int  # finite boxes below the threshold
+    undefined: np.ndarray  # int64: flat indices of the active boxes that are not finite
 
 
 def _measure(gI: np.ndarray, threshold: float, connectivity: int, min_boxes: int,
-             values: np.ndarray | None = None) -> _Measured:
+             values: np.ndarray | None = None, active: np.ndarray | None = None) -> _Measured:
     """Validate, allocate the label image and run the kernel.
 
     ``values``, if given, is a float64 buffer of ``gI.size`` entries that
     receives the finite values of ``gI`` in raster order (``gI[np.isfinite(gI)]``
-    in its first ``n_valid`` entries).
+    in its first ``n_valid`` entries). ``active``, if given (bool, shape of
+    ``gI``), gives ``undefined = np.flatnonzero(active & ~np.isfinite(gI))``;
+    else ``undefined`` is empty.
     """
     gI = np.ascontiguousarray(gI, dtype=np.float64)
     if gI.ndim != 2:
         raise InputError(f"gI: expected a 2-D map, got {gI.ndim} dimensions")
     if connectivity not in (4, 8):
         raise InputError(f"connectivity must be 4 or 8, got {connectivity!r}")
+    if values is None:
+        values = _NO_VALUES
+    elif values.dtype != np.float64 or values.shape != (gI.size,):
+        raise InputError(f"values: expected a float64 buffer of {gI.size} entries")
+    if active is None:
+        active = _NO_ACTIVE
+    else:
+        active = np.ascontiguousarray(active, dtype=bool)
+        if active.shape != gI.shape:
+            raise InputError(f"active: shape {active.shape} does not match the map {gI.shape}")
     labels = np.empty(gI.shape, dtype=np.int32)
-    out = _k.label_measure(
-        gI, float(threshold), connectivity == 8, int(min_boxes), labels, _NO_VALUES if values is None else values
-    )
-    n, counts, sx, sy, gsum, gmin, n_valid, n_hot = out
-    return _Measured(labels, int(n), counts, sx, sy, gsum, gmin, int(n_valid), int(n_hot))
+    out = _k.label_measure(gI, float(threshold), connectivity == 8, int(min_boxes), active, labels, values)
+    n, counts, sx, sy, gsum, gmin, n_valid, n_hot, undefined = out
+    return _Measured(labels, int(n), counts, sx, sy, gsum, gmin, int(n_valid), int(n_hot), undefined)
 
 
 def label_hot_boxes(gI: np.ndarray, *, threshold: float, connectivity: int = 8) -> tuple[np.ndarray, int]:

@@ -5,14 +5,15 @@ allocates the label image and the value buffer and builds the spot columns.
 
 One raster pass over the map counts the valid (finite) boxes and the valid
 boxes below the threshold, copies the valid values in raster order (what
-``gI[np.isfinite(gI)]`` gives, for the pair median), and gives every hot box
+``gI[np.isfinite(gI)]`` gives, for the pair median), lists the analysed boxes
+that are not finite (``np.flatnonzero(active & ~np.isfinite(gI))``), and gives every hot box
 (``g_I < threshold``; NaN compares False and is never hot) a provisional
 label, merging the provisional labels of touching boxes with a union-find
 whose root is always the smallest label of its set. Each row is first swept
 without branches (counts, labels zeroed; LLVM vectorises it, which a
 per-box branch prevents: 6 against 23 us on 128x128), then copied whole
-when all its boxes are valid, and labelled box by box only if it holds a
-hot box. Provisional labels are
+when all its boxes are valid, searched for undefined boxes only if some are
+not valid, and labelled box by box only if it holds a hot box. Provisional labels are
 handed out in raster order, so a region's root is the label of its first box
 in raster order; numbering the roots in increasing order gives regions
 ``1..n`` in the order of :func:`scipy.ndimage.label` (the raster order of each
@@ -62,7 +63,7 @@ def _union(parent, a, b):
 
 
 @jit
-def label_measure(gI, threshold, diagonal, min_boxes, labels, values):
+def label_measure(gI, threshold, diagonal, min_boxes, active, labels, values):
     """Label hot boxes and measure the regions of one g_I map.
 
     Parameters
@@ -75,6 +76,8 @@ def label_measure(gI, threshold, diagonal, min_boxes, labels, values):
         8-connectivity if True, else 4-connectivity.
     min_boxes : int
         Regions with fewer boxes are dropped (1 keeps all).
+    active : bool (ny, nx) or (0, 0)
+        The analysed boxes, for ``undefined`` (empty: not wanted).
     labels : int32 (ny, nx), output
         0 for cold or unobserved boxes and dropped regions, 1..m for the kept
         regions.
@@ -95,9 +98,15 @@ def label_measure(gI, threshold, diagonal, min_boxes, labels, values):
         Finite boxes.
     n_hot : int
         Finite boxes below the threshold.
+    undefined : int64 (u,)
+        Flat indices, increasing, of the ``active`` boxes that are not finite
+        (empty if ``active`` is).
     """
     ny, nx = gI.shape
     store = values.shape[0] > 0
+    want_undefined = active.shape[0] > 0
+    undefined = np.empty(ny * nx if want_undefined else 0, dtype=np.int64)
+    n_undefined = 0
     parent = np.empty(ny * nx + 1, dtype=np.int32)
     hot = np.empty(ny * nx, dtype=np.int64)  # flat indices of the hot boxes, raster order
     n_hot_boxes = 0
@@ -106,28 +115,42 @@ def label_measure(gI, threshold, diagonal, min_boxes, labels, values):
     n_hot = 0
     for i in range(ny):
         # branch-free sweep of the row (vectorises): counts, and labels zeroed
+        row = gI[i]
+        row_labels = labels[i]
         row_valid = 0
         row_hot = 0
         for j in range(nx):
-            g = gI[i, j]
+            g = row[j]
             fin = np.isfinite(g)
             h = g < threshold
             row_valid += fin
             n_hot += fin & h
             row_hot += h
-            labels[i, j] = 0
+            row_labels[j] = 0
         if store:
+            # through row views: indexing values[n_valid + j] = gI[i, j] directly
+            # compiled to a scalar loop (8 us more per 128x128 map, not 0.6)
+            dst = values[n_valid : n_valid + nx]
             if row_valid == nx:
                 for j in range(nx):
-                    values[n_valid + j] = gI[i, j]
+                    dst[j] = row[j]
             else:
-                k = n_valid
-                for j in range(nx):
-                    g = gI[i, j]
-                    if np.isfinite(g):
-                        values[k] = g
-                        k += 1
+                k = 0
+                for j in range(nx):  # k <= j: the write stays in the row's slot
+                    g = row[j]
+                    dst[k] = g
+                    k += np.isfinite(g)
         n_valid += row_valid
+        if want_undefined and row_valid < nx:
+            row_active = active[i]
+            u = 0
+            for j in range(nx):  # branch-free count first: most rows have none
+                u += row_active[j] & ~np.isfinite(row[j])
+            if u:
+                for j in range(nx):
+                    if row_active[j] and not np.isfinite(row[j]):
+                        undefined[n_undefined] = i * nx + j
+                        n_undefined += 1
         if row_hot == 0:
             continue
         # provisional labels of the row's hot boxes (most rows have none)
@@ -219,4 +242,5 @@ def label_measure(gI, threshold, diagonal, min_boxes, labels, values):
         min_g[1 : m + 1],
         n_valid,
         n_hot,
+        undefined[:n_undefined].copy(),
     )

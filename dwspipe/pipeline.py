@@ -44,7 +44,7 @@ from .frames import BadFrameError, FrameSequence, prefault, read_frame_times
 from .geometry import box_table, grid_shape, scene_analysed_boxes
 from .scene import Scene, find_scene, load_scene
 from .schema import PAIRS, SPOTS, conform, empty
-from .spots import spot_columns
+from .spots import _columns, _measure
 
 __all__ = [
     "Plan",
@@ -149,10 +149,8 @@ def prepare(frames, scene: Scene | str | Path | None = None, **overrides) -> tup
     return seq, plan
 
 
-def _pair_row(plan: Plan, k: int, valid: np.ndarray, median: float, n_spots: int, excluded: bool,
-              frac: float) -> dict:
-    n_valid = int(np.count_nonzero(valid))
-    undefined = np.flatnonzero(plan.active & ~valid).astype(np.int64)
+def _pair_row(plan: Plan, k: int, n_valid: int, undefined: np.ndarray, median: float, n_spots: int,
+              excluded: bool, frac: float) -> dict:
     return {
         "frame": k,
         "t_s": float(plan.times_s[k]),
@@ -199,23 +197,26 @@ def _median_inplace(values: np.ndarray) -> float:
 
 
 def _detect(plan: Plan, k: int, gI: np.ndarray):
-    """``(labels, spot columns or None, pair_row)`` of pair ``k``; see :func:`analyse_pair`."""
+    """``(labels, spot columns or None, pair_row)`` of pair ``k``; see :func:`analyse_pair`.
+
+    One kernel call (:func:`dwspipe.spots._measure`) labels and measures the
+    hot boxes and also gives the pair statistics: the valid (finite) boxes,
+    those below the threshold, the valid values for the median and the
+    analysed boxes that are undefined (not finite).
+    """
     a = plan.scene.analysis
-    valid = np.isfinite(gI)
-    values = gI[valid]
-    n_valid = values.size
-    frac = float(np.count_nonzero(values < a.threshold)) / n_valid if n_valid else float("nan")
-    median = _median_inplace(values) if n_valid else float("nan")
+    values = np.empty(gI.size)
+    meas = _measure(gI, a.threshold, a.connectivity, a.min_boxes, values, plan.active)
+    n_valid = meas.n_valid
+    frac = float(meas.n_hot) / n_valid if n_valid else float("nan")
+    median = _median_inplace(values[:n_valid]) if n_valid else float("nan")
     excluded = bool(n_valid > 0 and frac > a.exclude_fraction)
     if excluded:  # a global decorrelation: no spots
         labels, cols = np.zeros(gI.shape, dtype=np.int32), None
     else:
-        labels, cols = spot_columns(
-            gI,
+        labels, cols = _columns(
+            meas,
             box_px=a.box_px,
-            threshold=a.threshold,
-            min_boxes=a.min_boxes,
-            connectivity=a.connectivity,
             frame=k,
             t_s=float(plan.times_s[k]),
             center_px=plan.center_px,
@@ -224,7 +225,7 @@ def _detect(plan: Plan, k: int, gI: np.ndarray):
     n_spots = 0 if cols is None else len(cols["frame"])
     if n_spots == 0:
         cols = None
-    return labels, cols, _pair_row(plan, k, valid, median, n_spots, excluded, frac)
+    return labels, cols, _pair_row(plan, k, n_valid, meas.undefined, median, n_spots, excluded, frac)
 
 
 def analyse_pair(plan: Plan, k: int, gI: np.ndarray):

@@ -34,6 +34,84 @@ def correlation_map(a, b, box, mask=None):
     return g
 
 
+# --------------------------------------------------------------------------- spots
+# The scipy/bincount form of dwspipe.spots before its Numba kernel
+# (dwspipe.kernels.spots.label_measure), kept as the reference that the kernel
+# path must match bit for bit.
+
+
+def label_hot_boxes(gI, threshold, connectivity):
+    """``scipy.ndimage.label`` of ``gI < threshold`` (NaN is never hot): ``(int32 labels, n)``."""
+    from scipy import ndimage
+
+    with np.errstate(invalid="ignore"):
+        hot = np.asarray(gI) < threshold  # NaN compares False
+    structure = ndimage.generate_binary_structure(2, 1 if connectivity == 4 else 2)
+    labels, n = ndimage.label(hot, structure=structure)
+    return labels.astype(np.int32), int(n)
+
+
+def spot_columns(gI, *, box_px, threshold, min_boxes=1, connectivity=8, frame=0, t_s=float("nan"),
+                 center_px=None, pixel_size_um=None):
+    """``(labels, columns or None)`` of :func:`dwspipe.spots.spot_columns`, by scipy and ``np.bincount``.
+
+    Per-region sums are ``np.bincount`` over the labelled boxes in raster
+    order; the minimum is ``np.minimum.at``. Regions smaller than
+    ``min_boxes`` are dropped and the kept ones renumbered 1..m.
+    """
+    from dwspipe.geometry import px_to_mm
+
+    labels, n = label_hot_boxes(gI, threshold, connectivity)
+    if n == 0:
+        return labels, None
+    ii, jj = np.nonzero(labels)
+    lab = labels[ii, jj]
+    g = gI[ii, jj]
+    counts = np.bincount(lab, minlength=n + 1)[1:]
+    xs = np.bincount(lab, weights=box_px * (jj + 0.5), minlength=n + 1)[1:] / counts
+    ys = np.bincount(lab, weights=box_px * (ii + 0.5), minlength=n + 1)[1:] / counts
+    gsum = np.bincount(lab, weights=g, minlength=n + 1)[1:]
+    gmin = np.full(n + 1, np.inf)
+    np.minimum.at(gmin, lab, g)
+    gmin = gmin[1:]
+    keep = counts >= min_boxes
+    new_id = np.zeros(n + 1, dtype=np.int32)
+    new_id[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
+    labels = new_id[labels]
+    counts, xs, ys, gsum, gmin = counts[keep], xs[keep], ys[keep], gsum[keep], gmin[keep]
+    m = len(counts)
+    area_px2 = counts * float(box_px) ** 2
+    if center_px is not None and pixel_size_um is not None:
+        x_mm, y_mm, r_mm, th = px_to_mm(xs, ys, center_px, pixel_size_um)
+    else:
+        x_mm = y_mm = r_mm = th = np.full(m, np.nan)
+    area_mm2 = area_px2 * (pixel_size_um / 1000.0) ** 2 if pixel_size_um is not None else np.full(m, np.nan)
+    columns = {
+        "frame": np.full(m, frame, dtype=np.int64),
+        "t_s": np.full(m, t_s),
+        "x_px": xs,
+        "y_px": ys,
+        "x_mm": x_mm,
+        "y_mm": y_mm,
+        "r_mm": r_mm,
+        "theta_rad": th,
+        "n_boxes": counts.astype(np.int64),
+        "area_px2": area_px2,
+        "area_mm2": area_mm2,
+        "gI_min": gmin,
+        "gI_mean": gsum / counts,
+    }
+    return labels, columns
+
+
+def pair_statistics(gI, threshold, active):
+    """``(n_valid, n_hot, valid values in raster order, undefined flat indices)`` of one map."""
+    valid = np.isfinite(gI)
+    values = gI[valid]
+    n_hot = int(np.count_nonzero(values < threshold))
+    return int(values.size), n_hot, values, np.flatnonzero(active & ~valid).astype(np.int64)
+
+
 # ---------------------------------------------------------------- model
 # The fluidity model integrated with scipy.integrate.solve_ivp, one call per
 # smooth piece of the imposed stress (the kinks of the triangular wave are

@@ -235,6 +235,70 @@ def test_median_inplace_random(rng):
         assert _median_inplace(v.copy()) == np.median(v)
 
 
+def _naive_detect(plan, k, gI):
+    """``_detect`` by the scipy/bincount twin and separate NumPy passes (the form before the spots kernel)."""
+    import naive
+
+    a = plan.scene.analysis
+    n_valid, n_hot, values, undefined = naive.pair_statistics(gI, a.threshold, plan.active)
+    frac = n_hot / n_valid if n_valid else float("nan")
+    median = float(np.median(values)) if n_valid else float("nan")
+    excluded = bool(n_valid > 0 and frac > a.exclude_fraction)
+    if excluded:
+        labels, cols = np.zeros(gI.shape, dtype=np.int32), None
+    else:
+        labels, cols = naive.spot_columns(
+            gI, box_px=a.box_px, threshold=a.threshold, min_boxes=a.min_boxes, connectivity=a.connectivity,
+            frame=k, t_s=float(plan.times_s[k]), center_px=plan.center_px, pixel_size_um=plan.scene.camera.pixel_size_um,
+        )
+    n_spots = 0 if cols is None else len(cols["frame"])
+    row = {"n_valid_boxes": n_valid, "gI_median": median, "hot_fraction": frac, "n_spots": n_spots,
+           "excluded": excluded, "undefined_boxes": undefined}
+    return labels, (cols if n_spots else None), row
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_detect_matches_naive(seed):
+    """The pair row, labels and spot columns of one kernel call equal the separate NumPy/scipy passes, bit for bit."""
+    from dwspipe.pipeline import Plan, _detect
+    from dwspipe.scene import Scene
+
+    rng = np.random.default_rng(seed)
+    shape = [(128, 128), (7, 5), (1, 9), (1, 1), (33, 20), (64, 48)][seed]
+    for trial in range(8):
+        overrides = {"min_boxes": int(rng.integers(1, 4)), "connectivity": int(rng.choice([4, 8])),
+                     "exclude_fraction": float(rng.choice([0.05, 0.5, 1.0]))}
+        if trial % 2:
+            overrides.update(center_px=(100.0, 80.0), pixel_size_um=25.0)
+        scene = Scene().validated().with_overrides(**overrides)
+        active = rng.random(shape) < [1.0, 0.9, 0.5, 0.0][trial % 4]
+        plan = Plan(scene=scene, frame_shape=(shape[0] * 16, shape[1] * 16), dtype="uint16", n_frames=3,
+                    times_s=np.array([0.0, 10.0, 25.0]), active=active)
+        gI = np.minimum(0.997 + 0.002 * rng.standard_normal(shape), 1.0)
+        gI[rng.random(shape) < rng.choice([0.01, 0.1, 0.6])] = rng.uniform(-0.1, 0.45)
+        gI[rng.random(shape) < 0.05] = np.nan
+        gI[~active & (rng.random(shape) < 0.8)] = np.nan
+        if trial == 7:
+            gI[:] = np.nan
+        labels, cols, row = _detect(plan, 2, gI)
+        ref_labels, ref_cols, ref = _naive_detect(plan, 2, gI)
+        np.testing.assert_array_equal(labels, ref_labels)
+        assert labels.dtype == np.int32
+        assert (cols is None) == (ref_cols is None)
+        if cols is not None:
+            assert all(cols[c].tobytes() == ref_cols[c].tobytes() and cols[c].dtype == ref_cols[c].dtype for c in SPOTS)
+        for key, want in ref.items():
+            got = row[key]
+            if key == "undefined_boxes":
+                assert got.dtype == np.int64
+                np.testing.assert_array_equal(got, want)
+            elif isinstance(want, float) and np.isnan(want):
+                assert np.isnan(got)
+            else:
+                assert got == want and type(got) is type(want), key
+        assert row["frame"] == 2 and row["t_s"] == 25.0 and row["dt_s"] == 15.0 and not row["missing"]
+
+
 def test_fingerprint_tells_runs_apart(tmp_path, rng):
     import dataclasses
 

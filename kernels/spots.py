@@ -6,16 +6,16 @@ allocates the label image and the value buffer and builds the spot columns.
 One raster pass over the map counts the valid (finite) boxes and the valid
 boxes below the threshold, copies the valid values in raster order (what
 ``gI[np.isfinite(gI)]`` gives, for the pair median), lists the analysed boxes
-that are not finite (``np.flatnonzero(active & ~np.isfinite(gI))``), and gives every hot box
-(``g_I < threshold``; NaN compares False and is never hot) a provisional
-label, merging the provisional labels of touching boxes with a union-find
-whose root is always the smallest label of its set. Each row is first swept
-without branches (counts, labels zeroed; LLVM vectorises it, which a
-per-box branch prevents: 6 against 23 us on 128x128), then copied whole
-when all its boxes are valid, searched for undefined boxes only if some are
-not valid, and labelled box by box only if it holds a hot box. Provisional labels are
-handed out in raster order, so a region's root is the label of its first box
-in raster order; numbering the roots in increasing order gives regions
+that are not finite (``np.flatnonzero(active & ~np.isfinite(gI))``), and gives
+every hot box (``g_I < threshold``; NaN compares False and is never hot) a
+provisional label, merging the provisional labels of touching boxes with a
+union-find whose root is always the smallest label of its set. Each row is
+first swept without branches (counts, labels zeroed; LLVM vectorises it, which
+a per-box branch prevents: 6 against 23 us on 128x128), then copied whole when
+all its boxes are valid, searched for undefined boxes only if some are not
+valid, and labelled box by box only if it holds a hot box. Provisional labels
+are handed out in raster order, so a region's root is the label of its first
+box in raster order; numbering the roots in increasing order gives regions
 ``1..n`` in the order of :func:`scipy.ndimage.label` (the raster order of each
 region's first box).
 

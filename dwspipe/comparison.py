@@ -1006,8 +1006,7 @@ def side_by_side_slopes(curves: pd.DataFrame, *, modulation_start_s: float | Non
     Two estimates per regime: ``slope_*`` = ΔN_c/Δγ over the regime (see
     :func:`regime_slopes`; Poisson standard error) and ``ols_slope_*``, the
     straight-line fit of :func:`dwspipe.mechanics.strain_fits` that
-    ``dwspipe curves`` reports (its standard error, from the scatter of a
-    cumulative count's correlated points, is too small and is not repeated here).
+    ``dwspipe curves`` reports (its Poisson standard error is in that table).
 
     Columns: ``regime``, ``t_start_s``, ``t_end_s``, ``slope_measured``,
     ``stderr_measured`` (NaN without a measured strain), ``slope_model``,

@@ -10,8 +10,10 @@ extrapolated).
 
 :func:`strain_fits` fits straight lines ``N_c = intercept + slope·γ`` by
 ordinary least squares separately before (``t_s < modulation_start_s``) and
-after (``t_s ≥ modulation_start_s``) the modulation start, with the standard
-errors of the slope and intercept from the residual scatter.
+after (``t_s ≥ modulation_start_s``) the modulation start. Their standard
+errors are Poisson errors of a cumulative count (:func:`cumulative_fit`), not
+the residual scatter of an ordinary fit, which is far too small for points
+that each hold all the counts before them.
 """
 
 from __future__ import annotations
@@ -25,7 +27,8 @@ import pandas as pd
 from .errors import InputError
 from .scene import Scene
 
-__all__ = ["MECHANICS", "FITS", "read_mechanics", "align_strain", "strain_fits", "linear_fit", "curves"]
+__all__ = ["MECHANICS", "FITS", "read_mechanics", "align_strain", "strain_fits", "cumulative_fit", "linear_fit",
+           "curves"]
 
 #: the mechanical log as read
 MECHANICS: dict[str, str] = {"t_s": "float64", "strain": "float64"}
@@ -164,6 +167,56 @@ def linear_fit(x, y) -> tuple[float, float, float, float]:
     return slope, se_slope, intercept, se_int
 
 
+def cumulative_fit(x, n) -> tuple[float, float, float, float]:
+    """Least-squares line through a cumulative count, with Poisson standard errors.
+
+    The coefficients are those of :func:`linear_fit` (``n = intercept +
+    slope·x`` by ordinary least squares). The standard errors are not
+    :func:`linear_fit`'s: the points of a cumulative count are not independent
+    (each one holds all the counts of the points before it), so the scatter
+    about the line says little about how well the slope is known; in tests on
+    simulated Poisson counts the residual-based errors were 2–10 times too
+    small. Here the counts between consecutive points, ``Δn_k``, are taken as
+    independent Poisson variables (variance ``Δn_k``, whatever the rate's
+    history) and the first point's count ``n_0`` as one more (variance
+    ``n_0``). The least-squares slope is linear in the points,
+    ``Σ_i w_i n_i`` with ``w_i = (x_i - x̄) / Σ (x_j - x̄)²``, so it is
+    ``Σ_k c_k Δn_k`` with ``c_k = Σ_{i≥k} w_i`` (the ``w_i`` sum to 0, so
+    ``n_0`` drops out) and its variance is exactly ``Σ_k c_k² Δn_k``;
+    likewise for the intercept with the weights ``1/m - x̄ w_i`` (which sum
+    to 1, so ``n_0`` stays in).
+
+    Parameters
+    ----------
+    x : array_like
+        The abscissae (e.g. strain), in the order the counts accumulated.
+    n : array_like
+        The cumulative counts at those points.
+
+    Returns
+    -------
+    slope, slope_stderr, intercept, intercept_stderr : float
+        NaN where undefined (fewer than 2 points, or all ``x`` equal).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = np.asarray(n, dtype=np.float64)
+    slope, _, intercept, _ = linear_fit(x, n)
+    if math.isnan(slope):
+        return (math.nan,) * 4
+    m = len(x)
+    xc = x - x.mean()
+    w = xc / float(np.sum(xc * xc))
+    v = 1.0 / m - x.mean() * w
+    # c_k = sum_{i >= k} w_i for the increments k = 1..m-1 (n_i - n_{i-1})
+    c = np.cumsum(w[::-1])[::-1][1:]
+    d = np.cumsum(v[::-1])[::-1][1:]
+    dn = np.clip(np.diff(n), 0.0, None)  # counts never decrease; a negative step has no variance
+    n0 = max(float(n[0]), 0.0)
+    se_slope = math.sqrt(float(np.sum(c * c * dn)))
+    se_int = math.sqrt(n0 + float(np.sum(d * d * dn)))
+    return slope, se_slope, intercept, se_int
+
+
 def strain_fits(
     times_s, strain, n_c, *, modulation_start_s: float, usable=None, norm: float = 1.0
 ) -> pd.DataFrame:
@@ -199,7 +252,7 @@ def strain_fits(
     rows = []
     for regime, sel in (("before", t < modulation_start_s), ("after", t >= modulation_start_s)):
         s = ok & sel
-        slope, se, icpt, se_i = linear_fit(g[s], n[s])
+        slope, se, icpt, se_i = cumulative_fit(g[s], n[s])
         rows.append(
             {
                 "regime": regime,

@@ -9,7 +9,7 @@ import pytest
 import scipy.stats
 
 from dwspipe.errors import InputError
-from dwspipe.mechanics import FITS, align_strain, curves, linear_fit, read_mechanics, strain_fits
+from dwspipe.mechanics import FITS, align_strain, cumulative_fit, curves, linear_fit, read_mechanics, strain_fits
 from dwspipe.scene import Scene
 
 from test_density import make_boxes, make_pairs, make_scene, make_spots
@@ -104,7 +104,8 @@ def test_strain_fits_split_at_modulation_start():
     assert list(fits.columns) == list(FITS)
     before, after = fits.iloc[0], fits.iloc[1]
     assert before["regime"] == "before" and before["n_points"] == 50 and before["t_to_s"] == 49
-    assert before["slope"] == pytest.approx(1000) and before["slope_stderr"] == pytest.approx(0, abs=1e-6)
+    assert before["slope"] == pytest.approx(1000)
+    assert before["slope_stderr"] == pytest.approx(cumulative_fit(g[:50], n[:50])[1])  # Poisson, not residuals
     assert after["regime"] == "after" and after["t_from_s"] == 50 and after["slope"] == pytest.approx(300)
     assert after["slope_normalised"] == pytest.approx(600)
 
@@ -133,3 +134,56 @@ def test_curves_normalisation(tmp_path):
     assert list(fits["n_points"]) == [2, 3]
     assert fits.iloc[0]["slope"] == pytest.approx(200.0)
     assert fits.iloc[1]["slope"] == pytest.approx(linear_fit([0.03, 0.04, 0.05], [4, 5, 8])[0])
+
+
+def _naive_cumulative_fit(x, n):
+    """Least squares as a linear map from the counts, variances propagated through it."""
+    x = np.asarray(x, float)
+    n = np.asarray(n, float)
+    m = len(x)
+    design = np.column_stack([np.ones(m), x])
+    coef_map = np.linalg.pinv(design)  # (2, m): [intercept, slope] = coef_map @ n
+    # n = n0 * 1 + L @ dn with L[i, k] = 1 for k <= i (k = 1..m-1)
+    L = np.tril(np.ones((m, m)))[:, 1:]
+    dn = np.diff(n)
+    icpt, slope = coef_map @ n
+    var_slope = (coef_map[1] @ np.ones(m)) ** 2 * n[0] + np.sum((coef_map[1] @ L) ** 2 * dn)
+    var_icpt = (coef_map[0] @ np.ones(m)) ** 2 * n[0] + np.sum((coef_map[0] @ L) ** 2 * dn)
+    return slope, np.sqrt(var_slope), icpt, np.sqrt(var_icpt)
+
+
+@pytest.mark.parametrize("seed", range(5))
+@pytest.mark.parametrize("m", [2, 3, 17, 200])
+def test_cumulative_fit_against_naive(seed, m):
+    rng = np.random.default_rng(seed)
+    x = 0.2 + np.cumsum(rng.uniform(0.0, 0.01, m))
+    n = 30 + np.cumsum(rng.poisson(3.0, m))
+    np.testing.assert_allclose(cumulative_fit(x, n), _naive_cumulative_fit(x, n), rtol=1e-9, atol=1e-9)
+    assert cumulative_fit(x, n)[::2] == pytest.approx(linear_fit(x, n)[::2], rel=1e-12, abs=1e-9)
+
+
+def test_cumulative_fit_degenerate():
+    assert all(math.isnan(v) for v in cumulative_fit([1.0], [2.0]))
+    assert all(math.isnan(v) for v in cumulative_fit([1.0, 1.0], [2.0, 3.0]))
+    s, se, i, se_i = cumulative_fit([0.0, 1.0], [4.0, 13.0])  # two points: slope = dn / dx, se = sqrt(dn) / dx
+    assert (s, se) == pytest.approx((9.0, 3.0)) and i == pytest.approx(4.0) and se_i == pytest.approx(2.0)
+
+
+def test_cumulative_fit_errors_are_calibrated_on_poisson_counts():
+    """z-scores of the slope and intercept have unit spread; the residual-based ones do not."""
+    rng = np.random.default_rng(7)
+    rate = 400.0  # events per unit strain, uniform since strain 0
+    m, reps = 120, 2000
+    z_slope, z_icpt, z_ols = [], [], []
+    for _ in range(reps):
+        x = 0.3 + np.cumsum(rng.uniform(0.0, 4e-3, m))  # irregular strain steps
+        n0 = rng.poisson(rate * x[0])
+        n = n0 + np.concatenate([[0], np.cumsum(rng.poisson(rate * np.diff(x)))])
+        s, se, i, se_i = cumulative_fit(x, n)
+        z_slope.append((s - rate) / se)
+        z_icpt.append(i / se_i)  # the true line passes through the origin
+        z_ols.append((s - rate) / linear_fit(x, n)[1])
+    for z in (z_slope, z_icpt):
+        assert abs(np.mean(z)) < 0.1
+        assert 0.92 < np.std(z) < 1.08
+    assert np.std(z_ols) > 2.0  # what the ordinary fit's errors would have claimed

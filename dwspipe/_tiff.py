@@ -50,17 +50,18 @@ _HEAD = 4096  # first read: the header and, for most writers, the whole IFD
 class _Reader:
     """Random access to a file's bytes through one small cached head block."""
 
-    def __init__(self, fd: int, size: int):
-        self.fd = fd
+    def __init__(self, f, size: int):
+        self.f = f
         self.size = size
-        self.head = os.pread(fd, _HEAD, 0)
+        self.head = f.read(_HEAD)
 
     def read(self, offset: int, n: int) -> bytes | None:
         if offset < 0 or n < 0 or offset + n > self.size:
             return None
         if offset + n <= len(self.head):
             return self.head[offset : offset + n]
-        data = os.pread(self.fd, n, offset)
+        self.f.seek(offset)
+        data = self.f.read(n)
         return data if len(data) == n else None
 
 
@@ -157,17 +158,14 @@ def map_simple_tiff(path: str | os.PathLike) -> np.ndarray | None:
     OSError
         If the file cannot be opened or read.
     """
-    fd = os.open(os.fspath(path), os.O_RDONLY | getattr(os, "O_CLOEXEC", 0))
-    try:
-        size = os.fstat(fd).st_size
+    with open(path, "rb", buffering=0) as f:  # unbuffered: a few small reads, then the mapping
+        size = os.fstat(f.fileno()).st_size
         if size < 8:
             return None
-        layout = _layout(_Reader(fd, size))
+        layout = _layout(_Reader(f, size))
         if layout is None:
             return None
         dtype, shape, start = layout
-        mapped = mmap.mmap(fd, 0, access=mmap.ACCESS_READ)
-    finally:
-        os.close(fd)
+        mapped = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     count = shape[0] * shape[1]
     return np.frombuffer(mapped, dtype=dtype, count=count, offset=start).reshape(shape)

@@ -153,7 +153,12 @@ def _columns(
     # bincount gives with the weights box_px * (j + 0.5)
     xs = box_px * meas.sum_x / np.maximum(counts, 1)
     ys = box_px * meas.sum_y / np.maximum(counts, 1)
-    gsum, gmin = meas.sum_g, meas.min_g
+    return labels, _assemble(xs, ys, counts, meas.sum_g, meas.min_g, box_px=box_px, frame=frame, t_s=t_s,
+                             center_px=center_px, pixel_size_um=pixel_size_um)
+
+
+def _assemble(xs, ys, counts, gsum, gmin, *, box_px, frame, t_s, center_px, pixel_size_um) -> dict[str, np.ndarray]:
+    """The SPOTS columns of regions with centroids ``xs, ys`` (px), box counts, g_I sums and minima."""
     m = len(counts)
     area_px2 = counts * float(box_px) ** 2
     if center_px is not None and pixel_size_um is not None:
@@ -161,7 +166,7 @@ def _columns(
     else:
         x_mm = y_mm = r_mm = th = np.full(m, np.nan)
     area_mm2 = area_px2 * (pixel_size_um / 1000.0) ** 2 if pixel_size_um is not None else np.full(m, np.nan)
-    columns = {
+    return {
         "frame": np.full(m, frame, dtype=np.int64),
         "t_s": np.full(m, t_s),
         "x_px": xs,
@@ -176,7 +181,6 @@ def _columns(
         "gI_min": gmin,
         "gI_mean": gsum / counts,
     }
-    return labels, columns
 
 
 def detect_spots(

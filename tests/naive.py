@@ -59,7 +59,7 @@ def spot_columns(gI, *, box_px, threshold, min_boxes=1, connectivity=8, frame=0,
     order; the minimum is ``np.minimum.at``. Regions smaller than
     ``min_boxes`` are dropped and the kept ones renumbered 1..m.
     """
-    from dwspipe.geometry import px_to_mm
+    from dwspipe.spots import _assemble
 
     labels, n = label_hot_boxes(gI, threshold, connectivity)
     if n == 0:
@@ -79,29 +79,9 @@ def spot_columns(gI, *, box_px, threshold, min_boxes=1, connectivity=8, frame=0,
     new_id[1:][keep] = np.arange(1, int(keep.sum()) + 1, dtype=np.int32)
     labels = new_id[labels]
     counts, xs, ys, gsum, gmin = counts[keep], xs[keep], ys[keep], gsum[keep], gmin[keep]
-    m = len(counts)
-    area_px2 = counts * float(box_px) ** 2
-    if center_px is not None and pixel_size_um is not None:
-        x_mm, y_mm, r_mm, th = px_to_mm(xs, ys, center_px, pixel_size_um)
-    else:
-        x_mm = y_mm = r_mm = th = np.full(m, np.nan)
-    area_mm2 = area_px2 * (pixel_size_um / 1000.0) ** 2 if pixel_size_um is not None else np.full(m, np.nan)
-    columns = {
-        "frame": np.full(m, frame, dtype=np.int64),
-        "t_s": np.full(m, t_s),
-        "x_px": xs,
-        "y_px": ys,
-        "x_mm": x_mm,
-        "y_mm": y_mm,
-        "r_mm": r_mm,
-        "theta_rad": th,
-        "n_boxes": counts.astype(np.int64),
-        "area_px2": area_px2,
-        "area_mm2": area_mm2,
-        "gI_min": gmin,
-        "gI_mean": gsum / counts,
-    }
-    return labels, columns
+    # the columns are assembled from these by the package's own helper (mm conversion, areas)
+    return labels, _assemble(xs, ys, counts, gsum, gmin, box_px=box_px, frame=frame, t_s=t_s,
+                             center_px=center_px, pixel_size_um=pixel_size_um)
 
 
 def pair_statistics(gI, threshold, active):

@@ -34,6 +34,10 @@ _INT_TYPES = {1: ("B", 1), 3: ("H", 2), 4: ("I", 4), 16: ("Q", 8)}
 _WIDTH, _LENGTH, _BITS, _COMPRESSION = 256, 257, 258, 259
 _STRIP_OFFSETS, _SAMPLES, _ROWS_PER_STRIP, _STRIP_COUNTS = 273, 277, 278, 279
 _PLANAR, _TILE_WIDTH, _SAMPLE_FORMAT, _SUB_IFDS = 284, 322, 339, 330
+_FILL_ORDER, _PREDICTOR, _IMAGE_DEPTH = 266, 317, 32997
+# tags whose value, if not 1, means the pixels are not stored as plain samples (tifffile's
+# TiffPage.is_final also requires FillOrder 1 and Predictor 1)
+_MUST_BE_ONE = (_COMPRESSION, _SAMPLES, _FILL_ORDER, _PREDICTOR, _IMAGE_DEPTH)
 _NEEDED = (_WIDTH, _LENGTH, _BITS, _STRIP_OFFSETS, _STRIP_COUNTS)
 
 # (SampleFormat, BitsPerSample) -> dtype; SampleFormat 1 = unsigned integer, 3 = IEEE float
@@ -103,8 +107,8 @@ def _layout(r: _Reader) -> tuple[np.dtype, tuple[int, int], int] | None:
         code, ftype, count = struct.unpack(entry_fmt, entry[: entry_size - value_size])
         if code in (_TILE_WIDTH, _SUB_IFDS):
             return None
-        if code not in (_WIDTH, _LENGTH, _BITS, _COMPRESSION, _STRIP_OFFSETS, _SAMPLES, _ROWS_PER_STRIP,
-                        _STRIP_COUNTS, _PLANAR, _SAMPLE_FORMAT):
+        if code not in _NEEDED and code not in _MUST_BE_ONE and code not in (_ROWS_PER_STRIP, _PLANAR,
+                                                                              _SAMPLE_FORMAT):
             continue
         if ftype not in _INT_TYPES or count < 1:
             return None
@@ -119,8 +123,8 @@ def _layout(r: _Reader) -> tuple[np.dtype, tuple[int, int], int] | None:
         tags[code] = struct.unpack(f"{bo}{count}{code_char}", value[:nbytes])
     if any(code not in tags for code in _NEEDED):
         return None
-    if tags.get(_COMPRESSION, (1,))[0] != 1 or tags.get(_SAMPLES, (1,))[0] != 1:
-        return None
+    if any(tags.get(code, (1,)) != (1,) for code in _MUST_BE_ONE):
+        return None  # compressed, several samples, bit-reversed, predicted or a volume
     if len(tags[_BITS]) != 1 or len(tags.get(_SAMPLE_FORMAT, (1,))) != 1:
         return None
     dtype = _DTYPES.get((tags.get(_SAMPLE_FORMAT, (1,))[0], tags[_BITS][0]))
@@ -143,8 +147,8 @@ def _layout(r: _Reader) -> tuple[np.dtype, tuple[int, int], int] | None:
 def map_simple_tiff(path: str | os.PathLike) -> np.ndarray | None:
     """A read-only view of a simple TIFF file's memory-mapped pixels, or None.
 
-    "Simple" means: one page, one sample per pixel, no compression, no tiles,
-    native byte order, uint8 / uint16 / float32 / float64 samples stored as
+    "Simple" means: one page, one sample per pixel, no compression, no
+    predictor, no tiles, normal fill order, native byte order, uint8 / uint16 / float32 / float64 samples stored as
     one contiguous, aligned block (one strip, or strips that follow each other
     without gaps). Other files, and files this parser cannot read, give None;
     read them with tifffile.

@@ -88,7 +88,7 @@ def test_declines_what_it_cannot_map(tmp_path, rng, case):
     assert map_simple_tiff(path) is None
 
 
-def _handmade(img, *, strip_rows, reverse_strips=False, gap=0, ifd_at_end=True):
+def _handmade(img, *, strip_rows, reverse_strips=False, gap=0, ifd_at_end=True, extra=()):
     """A classic native-order TIFF whose strips and IFD we place ourselves."""
     bo = NATIVE
     dtype = img.dtype
@@ -105,7 +105,7 @@ def _handmade(img, *, strip_rows, reverse_strips=False, gap=0, ifd_at_end=True):
            np.dtype(np.float32): (3, 32), np.dtype(np.float64): (3, 64)}[dtype]
     ifd_off = base + len(data) if ifd_at_end else 8
     arrays = bytearray()
-    n_tags = 9
+    n_tags = 9 + len(extra)
     arr_base = ifd_off + 2 + 12 * n_tags + 4
 
     def long_array(values):
@@ -132,6 +132,9 @@ def _handmade(img, *, strip_rows, reverse_strips=False, gap=0, ifd_at_end=True):
     count, value = long_array([len(s) for s in strips])
     tag(279, 4, count, value)
     tag(339, 3, 1, struct.pack(bo + "HH", fmt[0], 0))
+    for code, value in extra:  # SHORT tags; entries need not be sorted for this parser or tifffile
+        tag(code, 3, 1, struct.pack(bo + "HH", value, 0))
+    entries.sort(key=lambda e: struct.unpack(bo + "H", e[:2])[0])
     assert len(entries) == n_tags
     ifd = struct.pack(bo + "H", n_tags) + b"".join(entries) + struct.pack(bo + "I", 0) + bytes(arrays)
     head = (b"II" if bo == "<" else b"MM") + struct.pack(bo + "HI", 42, ifd_off)
@@ -181,3 +184,13 @@ def test_sequence_uses_the_mapper_and_keeps_checks(tmp_path, rng):
     np.testing.assert_array_equal(first, img)
     with pytest.raises(Exception, match="f1.tif.*dtype"):
         FrameSequence(tmp_path).read(1)
+
+
+@pytest.mark.parametrize("code, value", [(317, 2), (266, 2), (277, 2)])  # predictor, fill order, samples
+def test_handmade_unusual_tags_are_left_to_tifffile(tmp_path, rng, code, value):
+    img = _image(rng, (16, 24), np.uint16)
+    path = tmp_path / "h.tif"
+    path.write_bytes(_handmade(img, strip_rows=16, extra=[(code, value)]))
+    assert map_simple_tiff(path) is None
+    path.write_bytes(_handmade(img, strip_rows=16, extra=[(code, 1)]))  # the same tag at 1 is harmless
+    _mapped_equal(path, img)

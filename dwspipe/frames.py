@@ -83,18 +83,19 @@ def prefault(img: np.ndarray) -> np.ndarray:
     return img
 
 
-def _read_file(path: Path, *, memmap: bool = False) -> np.ndarray:
+def _read_file(path: Path, *, memmap: bool = False, simple: bool = True) -> tuple[np.ndarray, bool]:
+    """``(frame, mapped by map_simple_tiff)``; ``simple=False`` goes straight to tifffile."""
     if path.suffix.lower() == ".png":
         import cv2
 
         img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if img is None:
             raise OSError("OpenCV could not decode it")
-        return img
-    if memmap:
+        return img, False
+    if memmap and simple:
         img = map_simple_tiff(path)  # the common camera layout, without a full TIFF parse
         if img is not None:
-            return img
+            return img, True
     import tifffile
 
     with tifffile.TiffFile(path) as tif:
@@ -102,7 +103,7 @@ def _read_file(path: Path, *, memmap: bool = False) -> np.ndarray:
             raise OSError(f"expected a single-page TIFF, found {len(tif.pages)} pages")
         page = tif.pages[0]
         img = _memmap_page(path, tif, page) if memmap else None
-        return page.asarray() if img is None else img
+        return (page.asarray() if img is None else img), False
 
 
 class FrameSequence:
@@ -169,6 +170,9 @@ class FrameSequence:
             self.files = sorted(files, key=natural_key)
             self._n = len(self.files)
         self.kind = kind
+        # a sequence's files share one layout: when the first is not one map_simple_tiff
+        # maps, the others go straight to tifffile instead of being parsed twice
+        self._simple = True
         first = self.read(0, check=False)
         self.shape: tuple[int, int] = tuple(first.shape)
         self.dtype: np.dtype = first.dtype
@@ -228,7 +232,9 @@ class FrameSequence:
                 if img is None:
                     img = page.asarray()
             else:
-                img = _read_file(self.files[k], memmap=self.memmap)
+                img, simple = _read_file(self.files[k], memmap=self.memmap, simple=self._simple)
+                if k == 0:
+                    self._simple = simple
         except Exception as exc:  # noqa: BLE001 - truncated/corrupt files raise many types
             raise BadFrameError(f"frame {name}: unreadable or truncated ({exc})", k) from None
         img = np.asarray(img)

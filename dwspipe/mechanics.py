@@ -174,9 +174,9 @@ def cumulative_fit(x, n) -> tuple[float, float, float, float]:
     slope·x`` by ordinary least squares). The standard errors are not
     :func:`linear_fit`'s: the points of a cumulative count are not independent
     (each one holds all the counts of the points before it), so the scatter
-    about the line says little about how well the slope is known; in tests on
-    simulated Poisson counts the residual-based errors were 2–10 times too
-    small. Here the counts between consecutive points, ``Δn_k``, are taken as
+    about the line says little about how well the slope is known: on 2000
+    simulated Poisson sequences of 120 points the residual-based errors gave
+    z-scores spread 15 times too wide (these give 1.00). Here the counts between consecutive points, ``Δn_k``, are taken as
     independent Poisson variables (variance ``Δn_k``, whatever the rate's
     history) and the first point's count ``n_0`` as one more (variance
     ``n_0``). The least-squares slope is linear in the points,
@@ -200,13 +200,16 @@ def cumulative_fit(x, n) -> tuple[float, float, float, float]:
     """
     x = np.asarray(x, dtype=np.float64)
     n = np.asarray(n, dtype=np.float64)
-    slope, _, intercept, _ = linear_fit(x, n)
-    if math.isnan(slope):
-        return (math.nan,) * 4
     m = len(x)
+    if m < 2:
+        return (math.nan,) * 4
     xc = x - x.mean()
-    w = xc / float(np.sum(xc * xc))
-    v = 1.0 / m - x.mean() * w
+    sxx = float(np.sum(xc * xc))
+    if not sxx > 0:
+        return (math.nan,) * 4
+    w = xc / sxx  # slope = w . n
+    v = 1.0 / m - x.mean() * w  # intercept = v . n
+    slope, intercept = float(w @ n), float(v @ n)
     # c_k = sum_{i >= k} w_i for the increments k = 1..m-1 (n_i - n_{i-1})
     c = np.cumsum(w[::-1])[::-1][1:]
     d = np.cumsum(v[::-1])[::-1][1:]

@@ -136,3 +136,20 @@ def test_touch_pages_kernel_against_numpy(rng, n, step):
 
     flat = rng.integers(0, 256, n).astype(np.uint8)
     assert touch_pages(flat, step) == int(flat[::step].astype(np.int64).sum())
+
+
+@pytest.mark.parametrize("first_compressed", [False, True])
+def test_simple_mapper_is_skipped_after_a_first_frame_it_cannot_map(tmp_path, rng, monkeypatch, first_compressed):
+    import dwspipe.frames as frames_mod
+
+    f = (rng.random((16, 16)) * 60000).astype(np.uint16)
+    tifffile.imwrite(tmp_path / "f0.tif", f, compression="zlib" if first_compressed else None)
+    for k in (1, 2):
+        tifffile.imwrite(tmp_path / f"f{k}.tif", f)
+    calls = []
+    real = frames_mod.map_simple_tiff
+    monkeypatch.setattr(frames_mod, "map_simple_tiff", lambda p: calls.append(p) or real(p))
+    seq = FrameSequence(tmp_path)
+    for k in range(3):
+        np.testing.assert_array_equal(seq.read(k), f)  # same frames either way
+    assert len(calls) == (1 if first_compressed else 4)  # frame 0 read at construction, then 0, 1, 2

@@ -105,7 +105,9 @@ def test_strain_fits_split_at_modulation_start():
     before, after = fits.iloc[0], fits.iloc[1]
     assert before["regime"] == "before" and before["n_points"] == 50 and before["t_to_s"] == 49
     assert before["slope"] == pytest.approx(1000)
-    assert before["slope_stderr"] == pytest.approx(cumulative_fit(g[:50], n[:50])[1])  # Poisson, not residuals
+    # Poisson errors of the cumulative count, not the (zero) residual scatter of an exact line
+    assert before["slope_stderr"] == pytest.approx(_naive_cumulative_fit(g[:50], n[:50])[1], rel=1e-9)
+    assert before["slope_stderr"] > 0
     assert after["regime"] == "after" and after["t_from_s"] == 50 and after["slope"] == pytest.approx(300)
     assert after["slope_normalised"] == pytest.approx(600)
 
